@@ -1,0 +1,762 @@
+"""Throughput / reset-time / memory benchmarks of peer multi-agent environments.
+
+Two peers are measured here, the same way ``flowcov_env`` is measured:
+
+* PettingZoo MPE2 ``simple_spread_v4`` (PyPI ``mpe2``), parallel API, continuous actions,
+  timed through the generic :func:`measure_parallel_env` (which also times our own env).
+* VMAS ``simple_spread`` (PyPI ``vmas``), a batch of ``num_envs`` torch-vectorised
+  environments on the CPU, timed by :func:`bench_vmas_simple_spread`.
+
+Definitions used throughout (keep them identical for every env that gets compared):
+
+``env_steps_per_s``
+    Environment transitions per wall-clock second: ``step()`` calls x ``batch`` / elapsed.
+    For a plain ParallelEnv ``batch == 1``; for VMAS ``batch == num_envs``.
+``agent_steps_per_s``
+    Agent transitions per second: the number of agents that acted, summed over all steps,
+    divided by elapsed time (``env_steps_per_s * n_agents`` while no agent leaves early).
+``reset_ms``
+    Mean wall time of one ``reset()`` call in milliseconds (the first, cold reset excluded).
+    For VMAS one call resets the whole batch; the amortised per-env figure is in ``note``.
+``peak_rss_mb``
+    Peak resident-set-size increase in MiB. Only meaningful when the benchmark runs through
+    :func:`run_in_subprocess`: there it is the worker's RSS high-water mark minus its RSS as a
+    bare interpreter, i.e. it includes the import cost of the env and its dependencies
+    (numpy, pygame, torch, ...). In-process calls report the high-water-mark increase since the
+    call started (Linux resets the mark via ``/proc/self/clear_refs``); that figure excludes
+    anything already imported or allocated by the caller.
+
+Timing protocol: build the env, seeded ``reset(seed=seed)``, warm up for ``warmup_s`` seconds
+(steps and resets, not counted), then step for ``seconds`` of wall time (or exactly ``steps``
+steps if given). Resets triggered by finished episodes happen inside the timed window and are
+*included* in the throughput figures.
+
+Run ``python -m benchmarks.peers`` to print a Markdown table of both peers; each peer runs in
+its own spawned subprocess so that neither pollutes the other's memory figure.
+
+Only the standard library is imported at module level, on purpose: spawned workers start
+from a bare interpreter, which is the memory baseline.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import importlib
+import importlib.metadata
+import math
+import multiprocessing
+import os
+import resource
+import sys
+import time
+import traceback
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:  # pragma: no cover - typing only
+    from pettingzoo import ParallelEnv
+
+__all__ = [
+    "BenchResult",
+    "bench_mpe2_simple_spread",
+    "bench_vmas_simple_spread",
+    "format_markdown_table",
+    "measure_parallel_env",
+    "run_in_subprocess",
+    "skipped_reason",
+]
+
+
+@dataclass
+class BenchResult:
+    """One benchmark measurement. See the module docstring for the definitions."""
+
+    name: str
+    env_steps_per_s: float
+    agent_steps_per_s: float
+    n_agents: int
+    batch: int
+    reset_ms: float
+    peak_rss_mb: float
+    note: str = ""
+
+
+# --------------------------------------------------------------------------------------------
+# Memory helpers
+# --------------------------------------------------------------------------------------------
+
+_MIB = 1024.0 * 1024.0
+
+
+def _proc_status_kib(field: str) -> float | None:
+    """Value of ``field`` (e.g. ``VmRSS``) from /proc/self/status in KiB, or None."""
+    try:
+        with open("/proc/self/status", encoding="ascii") as fh:
+            for line in fh:
+                if line.startswith(field + ":"):
+                    return float(line.split()[1])
+    except OSError:
+        return None
+    return None
+
+
+def _ru_maxrss_mb() -> float:
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    # Linux reports KiB, macOS bytes.
+    return peak / _MIB if sys.platform == "darwin" else peak / 1024.0
+
+
+def _current_rss_mb() -> float:
+    kib = _proc_status_kib("VmRSS")
+    return kib / 1024.0 if kib is not None else _ru_maxrss_mb()
+
+
+def _peak_rss_mb() -> float:
+    """RSS high-water mark of this process in MiB.
+
+    Prefers ``VmHWM`` over ``ru_maxrss``: on Linux ``ru_maxrss`` survives ``execve``, so a
+    freshly spawned child inherits the *parent's* peak (a 1.5 GiB parent gives a spawned child a
+    1.5 GiB ``ru_maxrss``), whereas ``VmHWM`` belongs to the new address space.
+    """
+    kib = _proc_status_kib("VmHWM")
+    return kib / 1024.0 if kib is not None else _ru_maxrss_mb()
+
+
+def _reset_peak_rss() -> bool:
+    """Reset the RSS high-water mark to the current RSS (Linux >= 4.0). True on success."""
+    try:
+        with open("/proc/self/clear_refs", "w", encoding="ascii") as fh:
+            fh.write("5")
+        return True
+    except OSError:
+        return False
+
+
+class _RssProbe:
+    """Peak RSS increase from construction until :meth:`increase_mb` is called."""
+
+    def __init__(self) -> None:
+        self.hwm_reset = _reset_peak_rss()
+        self.base_mb = _current_rss_mb()
+
+    def increase_mb(self) -> float:
+        return max(0.0, _peak_rss_mb() - self.base_mb)
+
+
+def _load_note() -> str:
+    """1-minute load average: a figure above ~0.2 on an idle box means someone else is busy."""
+    try:
+        return f"load1 {os.getloadavg()[0]:.2f}"
+    except OSError:
+        return "load1 n/a"
+
+
+# --------------------------------------------------------------------------------------------
+# Random actions
+# --------------------------------------------------------------------------------------------
+
+
+def _action_pool(space: Any, rng: Any, size: int) -> Any:
+    """``size`` random actions for ``space``, generated with one numpy call where possible.
+
+    Returns something indexable by step (an ndarray with a leading ``size`` axis, or a list).
+    Box: uniform in [low, high] where both bounds are finite, standard normal clipped to the
+    bounds elsewhere; integer Box, Discrete, MultiDiscrete, MultiBinary: uniform integers.
+    Other spaces (Dict, Tuple, ...) fall back to ``space.sample()`` seeded from ``rng``.
+    """
+    import numpy as np
+    from gymnasium import spaces
+
+    if isinstance(space, spaces.Box):
+        shape = (size, *space.shape)
+        low = np.broadcast_to(space.low, space.shape)
+        high = np.broadcast_to(space.high, space.shape)
+        if np.issubdtype(space.dtype, np.integer):
+            return rng.integers(low, high, size=shape, endpoint=True).astype(space.dtype)
+        finite = np.isfinite(low) & np.isfinite(high)
+        if finite.all():
+            out = rng.uniform(low, high, size=shape)
+        else:
+            out = np.where(
+                finite,
+                rng.uniform(np.where(finite, low, 0.0), np.where(finite, high, 1.0), size=shape),
+                np.clip(rng.standard_normal(shape), low, high),
+            )
+        return out.astype(space.dtype)
+    if isinstance(space, spaces.Discrete):
+        return (space.start + rng.integers(0, space.n, size=size)).astype(space.dtype)
+    if isinstance(space, spaces.MultiDiscrete):
+        nvec = np.asarray(space.nvec)
+        draw = rng.integers(0, nvec, size=(size, *nvec.shape))
+        return (np.asarray(space.start) + draw).astype(space.dtype)
+    if isinstance(space, spaces.MultiBinary):
+        return rng.integers(0, 2, size=(size, *np.atleast_1d(space.n))).astype(space.dtype)
+    space.seed(int(rng.integers(0, 2**31 - 1)))
+    return [space.sample() for _ in range(size)]
+
+
+# --------------------------------------------------------------------------------------------
+# Generic ParallelEnv benchmark
+# --------------------------------------------------------------------------------------------
+
+
+def measure_parallel_env(
+    make_env: Callable[[], ParallelEnv],
+    seconds: float = 3.0,
+    seed: int = 0,
+    name: str = "parallel_env",
+    *,
+    steps: int | None = None,
+    warmup_s: float = 0.5,
+    action_pool: int = 1024,
+    min_reset_samples: int = 3,
+    note: str = "",
+) -> BenchResult:
+    """Time any PettingZoo ``ParallelEnv`` under uniformly random actions.
+
+    Random actions: for every agent in ``possible_agents`` a pool of ``action_pool`` actions is
+    **pre-generated before timing** from ``numpy.random.default_rng(seed)`` (one vectorised
+    numpy call per agent, see :func:`_action_pool`) and cycled through during the run, so the
+    timed loop contains no RNG work at all - only a dict build, ``env.step`` and the done check.
+    Each step, actions are given to the agents currently in ``env.agents``.
+
+    Resets: the env is reset (unseeded, continuing its RNG) as soon as ``env.agents`` is empty
+    or every agent that acted reported ``terminated or truncated``. These resets are inside the
+    timed window and count against throughput; each one is also timed for ``reset_ms``. If the
+    window saw fewer than ``min_reset_samples`` resets, extra standalone resets are timed after
+    the window (not counted in throughput) to reach that number.
+
+    Args:
+        make_env: zero-argument factory returning a fresh ParallelEnv.
+        seconds: wall-clock budget of the timed window (ignored when ``steps`` is given).
+        seed: seeds the first ``reset`` and the action generator.
+        name: label of the result.
+        steps: time exactly this many ``step`` calls instead of a wall-clock budget.
+        warmup_s: wall-clock warm-up before timing (steps and resets, not counted).
+        action_pool: number of pre-generated actions per agent (cycled).
+        min_reset_samples: minimum number of resets that ``reset_ms`` averages over.
+        note: free text prepended to the result's note.
+
+    Returns:
+        A :class:`BenchResult` with ``batch == 1`` and ``n_agents == len(possible_agents)``.
+    """
+    import numpy as np
+
+    if steps is None and not seconds > 0:
+        raise ValueError("seconds must be > 0 when steps is not given")
+    if steps is not None and steps < 1:
+        raise ValueError("steps must be >= 1")
+    if action_pool < 1:
+        raise ValueError("action_pool must be >= 1")
+
+    probe = _RssProbe()
+    env = make_env()
+    try:
+        env.reset(seed=seed)
+        possible = list(env.possible_agents)
+        rng = np.random.default_rng(seed)
+        pools = {a: _action_pool(env.action_space(a), rng, action_pool) for a in possible}
+
+        clock = time.perf_counter
+        reset_times: list[float] = []
+        cursor = 0
+
+        def run(until: float | None, n_max: int | None, record: bool) -> tuple[int, int]:
+            """Step until time ``until`` or ``n_max`` steps; returns (env steps, agent steps)."""
+            nonlocal cursor
+            n = agent_steps = 0
+            while True:
+                if n_max is not None:
+                    if n >= n_max:
+                        break
+                elif clock() >= until:  # type: ignore[operator]
+                    break
+                k = cursor
+                cursor = k + 1 if k + 1 < action_pool else 0
+                # a snapshot: some envs (e.g. PettingZoo's AEC->parallel wrapper) mutate
+                # env.agents in place during step()
+                actions = {a: pools[a][k] for a in env.agents}
+                _, _, terms, truncs, _ = env.step(actions)
+                n += 1
+                agent_steps += len(actions)
+                if not env.agents or all(
+                    terms.get(a, False) or truncs.get(a, False) for a in actions
+                ):
+                    t0 = clock()
+                    env.reset()
+                    if record:
+                        reset_times.append(clock() - t0)
+            return n, agent_steps
+
+        if warmup_s > 0:
+            run(clock() + warmup_s, None, record=False)
+
+        load = _load_note()
+        t_start = clock()
+        n_steps, n_agent_steps = run(
+            None if steps is not None else t_start + seconds, steps, record=True
+        )
+        elapsed = clock() - t_start
+        resets_in_window = len(reset_times)
+
+        while len(reset_times) < min_reset_samples:
+            t0 = clock()
+            env.reset()
+            reset_times.append(clock() - t0)
+    finally:
+        env.close()
+    peak = probe.increase_mb()
+
+    parts = [note] if note else []
+    parts.append(
+        f"{n_steps} steps in {elapsed:.2f} s, {resets_in_window} resets in window; "
+        f"actions pre-generated (pool {action_pool}); {load} at start"
+        f"{'' if probe.hwm_reset else '; rss high-water mark not resettable'}"
+    )
+    return BenchResult(
+        name=name,
+        env_steps_per_s=n_steps / elapsed,
+        agent_steps_per_s=n_agent_steps / elapsed,
+        n_agents=len(possible),
+        batch=1,
+        reset_ms=1000.0 * sum(reset_times) / len(reset_times) if reset_times else math.nan,
+        peak_rss_mb=peak,
+        note="; ".join(parts),
+    )
+
+
+# --------------------------------------------------------------------------------------------
+# Peers
+# --------------------------------------------------------------------------------------------
+
+# peer key -> (module to import, PyPI distribution)
+_PEERS: dict[str, tuple[str, str]] = {
+    "mpe2": ("mpe2.simple_spread_v4", "mpe2"),
+    "vmas": ("vmas", "vmas"),
+}
+_PEER_ALIASES = {
+    "bench_mpe2_simple_spread": "mpe2",
+    "mpe2_simple_spread": "mpe2",
+    "bench_vmas_simple_spread": "vmas",
+    "vmas_simple_spread": "vmas",
+}
+
+
+def _import_peer(peer: str) -> tuple[Any, str | None]:
+    """Import a peer's module: ``(module, None)`` or ``(None, reason)``."""
+    module_name, dist = _PEERS[peer]
+    os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")  # mpe2 imports pygame
+    try:
+        return importlib.import_module(module_name), None
+    except Exception as exc:  # ImportError, or a broken install (e.g. missing shared lib)
+        return None, (
+            f"{dist} unavailable: cannot import {module_name} "
+            f"({type(exc).__name__}: {exc}); install it with `pip install {dist}`"
+        )
+
+
+def skipped_reason(name: str) -> str | None:
+    """Why the peer ``name`` would be skipped, or None if it can run.
+
+    ``name`` is ``"mpe2"`` or ``"vmas"`` (the bench function names are accepted too). Performs
+    the same import the bench function does, so a None here means the bench function will not
+    return None.
+    """
+    peer = _PEER_ALIASES.get(name, name)
+    if peer not in _PEERS:
+        raise KeyError(f"unknown peer {name!r}; expected one of {sorted(_PEERS)}")
+    return _import_peer(peer)[1]
+
+
+def _dist_version(dist: str) -> str:
+    try:
+        return importlib.metadata.version(dist)
+    except importlib.metadata.PackageNotFoundError:
+        return "?"
+
+
+def bench_mpe2_simple_spread(
+    n_agents: int = 8,
+    seconds: float = 3.0,
+    seed: int = 0,
+    *,
+    max_cycles: int = 25,
+    steps: int | None = None,
+    warmup_s: float = 0.5,
+) -> BenchResult | None:
+    """MPE2 ``simple_spread_v4`` (N agents, N landmarks), parallel API, continuous actions.
+
+    Timed with :func:`measure_parallel_env` (pre-generated uniform actions in the Box(0, 1, (5,))
+    action spaces; all agents truncate together after ``max_cycles`` steps, then reset).
+    Returns None if ``mpe2`` cannot be imported; :func:`skipped_reason` ("mpe2") says why.
+    """
+    mod, _reason = _import_peer("mpe2")
+    if mod is None:
+        return None
+
+    def make_env() -> ParallelEnv:
+        return mod.parallel_env(N=n_agents, continuous_actions=True, max_cycles=max_cycles)
+
+    return measure_parallel_env(
+        make_env,
+        seconds=seconds,
+        seed=seed,
+        name=f"MPE2 simple_spread_v4 (N={n_agents})",
+        steps=steps,
+        warmup_s=warmup_s,
+        note=f"mpe2 {_dist_version('mpe2')}, max_cycles={max_cycles}",
+    )
+
+
+def bench_vmas_simple_spread(
+    n_agents: int = 8,
+    num_envs: int = 1024,
+    seconds: float = 3.0,
+    seed: int = 0,
+    *,
+    max_steps: int = 25,
+    steps: int | None = None,
+    warmup_s: float = 0.5,
+    device: str = "cpu",
+    torch_threads: int | None = None,
+) -> BenchResult | None:
+    """VMAS ``simple_spread`` with ``num_envs`` vectorised envs on ``device``, continuous actions.
+
+    Actions: uniform in [-1, 1) (the agents' ``u_range``), **generated inside the timed loop**
+    with one ``torch.rand`` call per batch step from a ``torch.Generator`` seeded with ``seed``
+    (about 16k numbers per step for 8 agents x 1024 envs - negligible next to the step).
+
+    Resets: VMAS has no auto-reset, so ``make_env(max_steps=...)`` is used to make ``step``
+    report ``done`` at the horizon, and done envs are reset the way TorchRL's ``VmasEnv`` does
+    it: one vectorised ``env.reset()`` when every env is done (always the case in
+    simple_spread, whose envs share the horizon and never terminate early), ``env.reset_at(i)``
+    per done env otherwise. ``reset_ms`` is the mean time of one full-batch ``reset()``.
+
+    ``env_steps_per_s`` = batch steps x ``num_envs`` / s; ``agent_steps_per_s`` = that x
+    ``n_agents``. ``torch_threads`` sets ``torch.set_num_threads`` for the call (restored
+    afterwards); None keeps torch's default (one per core). The count used is in the note.
+    Returns None if ``vmas`` (or torch) cannot be imported; :func:`skipped_reason` ("vmas")
+    says why.
+    """
+    vmas, _reason = _import_peer("vmas")
+    if vmas is None:
+        return None
+    import torch
+
+    if steps is None and not seconds > 0:
+        raise ValueError("seconds must be > 0 when steps is not given")
+    if steps is not None and steps < 1:
+        raise ValueError("steps must be >= 1")
+
+    old_threads = torch.get_num_threads()
+    if torch_threads is not None:
+        torch.set_num_threads(torch_threads)
+    try:
+        return _bench_vmas(vmas, torch, n_agents, num_envs, seconds, seed, max_steps, steps, warmup_s, device)
+    finally:
+        torch.set_num_threads(old_threads)
+
+
+def _bench_vmas(
+    vmas: Any,
+    torch: Any,
+    n_agents: int,
+    num_envs: int,
+    seconds: float,
+    seed: int,
+    max_steps: int,
+    steps: int | None,
+    warmup_s: float,
+    device: str,
+) -> BenchResult:
+    probe = _RssProbe()
+    env = vmas.make_env(
+        "simple_spread",
+        num_envs=num_envs,
+        device=device,
+        continuous_actions=True,
+        max_steps=max_steps,
+        seed=seed,
+        n_agents=n_agents,
+    )
+    env.reset()
+    sizes = {env.get_agent_action_size(agent) for agent in env.agents}
+    if len(sizes) != 1:
+        raise RuntimeError(f"expected one action size for all agents, got {sizes}")
+    act_dim = sizes.pop()
+    n = env.n_agents
+    gen = torch.Generator(device=device).manual_seed(seed)
+
+    clock = time.perf_counter
+    reset_times: list[float] = []
+    partial_resets = 0
+
+    def run(until: float | None, n_max: int | None, record: bool) -> int:
+        nonlocal partial_resets
+        k = 0
+        while True:
+            if n_max is not None:
+                if k >= n_max:
+                    break
+            elif clock() >= until:  # type: ignore[operator]
+                break
+            actions = torch.rand((n, num_envs, act_dim), generator=gen, device=device)
+            actions.mul_(2.0).sub_(1.0)
+            _, _, dones, _ = env.step(list(actions.unbind(0)))
+            k += 1
+            if dones.any():
+                if dones.all():
+                    t0 = clock()
+                    env.reset()
+                    if record:
+                        reset_times.append(clock() - t0)
+                else:
+                    partial_resets += 1
+                    for i in dones.nonzero().flatten().tolist():
+                        env.reset_at(i)
+        return k
+
+    if warmup_s > 0:
+        run(clock() + warmup_s, None, record=False)
+    load = _load_note()
+    t_start = clock()
+    batch_steps = run(None if steps is not None else t_start + seconds, steps, record=True)
+    elapsed = clock() - t_start
+    resets_in_window = len(reset_times)
+    while len(reset_times) < 3:
+        t0 = clock()
+        env.reset()
+        reset_times.append(clock() - t0)
+    peak = probe.increase_mb()
+
+    reset_ms = 1000.0 * sum(reset_times) / len(reset_times)
+    env_steps_per_s = batch_steps * num_envs / elapsed
+    note = (
+        f"vmas {_dist_version('vmas')}, torch {torch.__version__}, "
+        f"{torch.get_num_threads()} threads, max_steps={max_steps}; "
+        f"{batch_steps} batch steps in {elapsed:.2f} s, {resets_in_window} full resets in window"
+        f"{f', {partial_resets} partial' if partial_resets else ''}; "
+        f"reset {reset_ms * 1000.0 / num_envs:.2f} us/env amortised; "
+        f"actions torch.rand per step; {load} at start"
+    )
+    return BenchResult(
+        name=f"VMAS simple_spread (N={n_agents}, {num_envs} envs, {device})",
+        env_steps_per_s=env_steps_per_s,
+        agent_steps_per_s=env_steps_per_s * n,
+        n_agents=n,
+        batch=num_envs,
+        reset_ms=reset_ms,
+        peak_rss_mb=peak,
+        note=note,
+    )
+
+
+# --------------------------------------------------------------------------------------------
+# Subprocess runner
+# --------------------------------------------------------------------------------------------
+
+
+def _resolve(func_name: str) -> Callable[..., Any]:
+    """``"pkg.mod:func"`` (or ``"pkg.mod.func"``) -> callable; a bare name means this module."""
+    if ":" in func_name:
+        module_name, _, attr = func_name.partition(":")
+    elif "." in func_name:
+        module_name, _, attr = func_name.rpartition(".")
+    else:
+        module_name, attr = __name__, func_name
+        if module_name in ("__main__", "__mp_main__"):
+            module_name = "benchmarks.peers"
+    obj: Any = importlib.import_module(module_name)
+    for part in attr.split("."):
+        obj = getattr(obj, part)
+    if not callable(obj):
+        raise TypeError(f"{func_name} is not callable")
+    return obj
+
+
+def _to_plain(value: Any) -> Any:
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return dataclasses.asdict(value)
+    return value
+
+
+def _subprocess_worker(conn: Any, func_name: str, kwargs: dict[str, Any]) -> None:
+    _reset_peak_rss()
+    baseline = _current_rss_mb()  # bare interpreter: nothing of the benchmark imported yet
+    try:
+        t0 = time.perf_counter()
+        result = _to_plain(_resolve(func_name)(**kwargs))
+        wall = time.perf_counter() - t0
+        peak = _peak_rss_mb()
+        conn.send(
+            {
+                "ok": True,
+                "result": result,
+                "rss_baseline_mb": baseline,
+                "rss_peak_mb": peak,
+                "rss_increase_mb": max(0.0, peak - baseline),
+                "wall_s": wall,
+            }
+        )
+    except BaseException as exc:  # report everything, including KeyboardInterrupt/SystemExit
+        conn.send({"ok": False, "error": f"{type(exc).__name__}: {exc}", "tb": traceback.format_exc()})
+    finally:
+        conn.close()
+
+
+def run_in_subprocess(
+    func_name: str | Callable[..., Any],
+    kwargs: Mapping[str, Any] | None = None,
+    timeout: float | None = None,
+) -> dict[str, Any]:
+    """Run ``func_name(**kwargs)`` in a fresh ``spawn``-ed interpreter and measure its memory.
+
+    ``func_name`` is ``"package.module:function"`` (``"package.module.function"`` also works),
+    a bare name of a function in this module (e.g. ``"bench_vmas_simple_spread"``), or a
+    module-level function (converted to its ``module:qualname``). kwargs and the return value
+    must be picklable; a dataclass return value (e.g. :class:`BenchResult`) comes back as a dict.
+
+    Returns a dict with:
+        ``result``: the function's return value (dataclasses as dicts, None stays None). If it
+        is a dict with a ``peak_rss_mb`` key, that key is overwritten with ``rss_increase_mb``.
+        ``rss_baseline_mb``: worker RSS before importing anything of the benchmark.
+        ``rss_peak_mb``: worker RSS high-water mark at the end (``VmHWM``).
+        ``rss_increase_mb``: peak minus baseline - memory cost of the benchmark *including* the
+        imports it triggers.
+        ``wall_s``: wall time of the call inside the worker.
+
+    Raises:
+        RuntimeError: the function raised in the worker (message carries the child traceback),
+            or the worker died without answering.
+        TimeoutError: no answer within ``timeout`` seconds (the worker is terminated).
+    """
+    if callable(func_name):
+        func_name = f"{func_name.__module__}:{func_name.__qualname__}"
+    ctx = multiprocessing.get_context("spawn")
+    parent_conn, child_conn = ctx.Pipe(duplex=False)
+    proc = ctx.Process(
+        target=_subprocess_worker,
+        args=(child_conn, func_name, dict(kwargs or {})),
+        name=f"bench:{func_name}",
+    )
+    proc.start()
+    child_conn.close()
+    deadline = None if timeout is None else time.monotonic() + timeout
+    msg: dict[str, Any] | None = None
+    try:
+        while True:
+            if parent_conn.poll(0.2):
+                try:
+                    msg = parent_conn.recv()
+                except EOFError:
+                    msg = None
+                break
+            if not proc.is_alive():
+                if parent_conn.poll(0):
+                    msg = parent_conn.recv()
+                break
+            if deadline is not None and time.monotonic() > deadline:
+                proc.terminate()
+                raise TimeoutError(f"{func_name} did not finish within {timeout} s")
+        proc.join(timeout=30)
+    finally:
+        if proc.is_alive():
+            proc.terminate()
+            proc.join(timeout=5)
+        parent_conn.close()
+
+    if msg is None:
+        raise RuntimeError(f"{func_name}: worker exited (code {proc.exitcode}) without a result")
+    if not msg.pop("ok"):
+        raise RuntimeError(f"{func_name} failed in subprocess: {msg['error']}\n{msg['tb']}")
+    result = msg["result"]
+    if isinstance(result, dict) and "peak_rss_mb" in result:
+        result["peak_rss_mb"] = msg["rss_increase_mb"]
+    return msg
+
+
+def _selftest_alloc(mb: int = 64) -> dict[str, Any]:
+    """Touch ``mb`` MiB (used by the tests to check :func:`run_in_subprocess`'s memory figure)."""
+    buf = bytearray(mb * 1024 * 1024)
+    for i in range(0, len(buf), 4096):
+        buf[i] = 1
+    return {"allocated_mb": mb, "peak_rss_mb": 0.0}
+
+
+# --------------------------------------------------------------------------------------------
+# Reporting / CLI
+# --------------------------------------------------------------------------------------------
+
+
+def format_markdown_table(results: list[BenchResult], skipped: Mapping[str, str] | None = None) -> str:
+    """Markdown table of results; ``skipped`` maps a name to the reason it was not run."""
+
+    def fmt(x: float, digits: int = 0) -> str:
+        return "n/a" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:,.{digits}f}"
+
+    lines = [
+        "| env | agents | batch | env-steps/s | agent-steps/s | reset ms | peak RSS MiB |",
+        "|---|---:|---:|---:|---:|---:|---:|",
+    ]
+    for r in results:
+        lines.append(
+            f"| {r.name} | {r.n_agents} | {r.batch} | {fmt(r.env_steps_per_s)} | "
+            f"{fmt(r.agent_steps_per_s)} | {fmt(r.reset_ms, 3)} | {fmt(r.peak_rss_mb, 1)} |"
+        )
+    for name, reason in (skipped or {}).items():
+        lines.append(f"| {name} | | | skipped | | | |")
+    notes = [f"- **{r.name}**: {r.note}" for r in results if r.note]
+    notes += [f"- **{name}**: skipped: {reason}" for name, reason in (skipped or {}).items()]
+    return "\n".join(lines + ([""] + notes if notes else []))
+
+
+def _main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m benchmarks.peers", description=__doc__.split("\n")[0])
+    parser.add_argument("--seconds", type=float, default=3.0, help="timed window per peer")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--n-agents", type=int, default=8)
+    parser.add_argument("--num-envs", type=int, default=1024, help="VMAS batch size")
+    parser.add_argument("--torch-threads", type=int, default=None, help="VMAS: torch.set_num_threads")
+    parser.add_argument(
+        "--in-process", action="store_true", help="run in this process (memory figures polluted)"
+    )
+    args = parser.parse_args(argv)
+
+    jobs = [
+        ("bench_mpe2_simple_spread", "mpe2", {"n_agents": args.n_agents}),
+        (
+            "bench_vmas_simple_spread",
+            "vmas",
+            {"n_agents": args.n_agents, "num_envs": args.num_envs, "torch_threads": args.torch_threads},
+        ),
+    ]
+    results: list[BenchResult] = []
+    skipped: dict[str, str] = {}
+    for func_name, peer, kw in jobs:
+        kw = {**kw, "seconds": args.seconds, "seed": args.seed}
+        if args.in_process:
+            res = globals()[func_name](**kw)
+        else:
+            raw = run_in_subprocess(func_name, kw)["result"]
+            res = None if raw is None else BenchResult(**raw)
+        if res is None:
+            skipped[peer] = skipped_reason(peer) or "returned None"
+        else:
+            results.append(res)
+    print(format_markdown_table(results, skipped))
+    print(
+        "\npeak RSS = "
+        + (
+            "high-water-mark increase during the call, in this process"
+            if args.in_process
+            else "peak RSS of a fresh spawned worker minus its bare-interpreter RSS "
+            "(includes imports)"
+        )
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(_main())

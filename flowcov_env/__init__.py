@@ -1,0 +1,47 @@
+"""flowcov_env: multi-vessel coverage control in time-varying currents, a PettingZoo ParallelEnv.
+
+Importing the package registers the environment in PettingZoo's registry:
+``pettingzoo.make("parallel", "flowcov/FlowCoverage-v0", scenario="still_water")``, and one id per preset
+(``flowcov/Default-v0``, ``flowcov/StillWater-v0``, ``flowcov/Zuo2016-v0``, ``flowcov/GaussMarkov-v0``),
+in both the ``"parallel"`` and the ``"aec"`` registries.
+"""
+
+from __future__ import annotations
+
+import pettingzoo
+
+from flowcov_env.env import FlowCoverageEnv, SimulationError, env, parallel_env, raw_env
+from flowcov_env.scenarios import SCENARIOS, ScenarioConfig, make_scenario
+
+__all__ = [
+    "FlowCoverageEnv",
+    "SimulationError",
+    "ScenarioConfig",
+    "SCENARIOS",
+    "make_scenario",
+    "parallel_env",
+    "env",
+    "raw_env",
+    "ENV_IDS",
+]
+__version__ = "0.1.0"
+
+#: Registry ids, each with the scenario it makes.
+ENV_IDS = {
+    "flowcov/FlowCoverage-v0": "default",
+    "flowcov/Default-v0": "default",
+    "flowcov/StillWater-v0": "still_water",
+    "flowcov/Zuo2016-v0": "zuo2016",
+    "flowcov/GaussMarkov-v0": "gauss_markov",
+}
+
+
+def _register() -> None:
+    for env_id, scenario in ENV_IDS.items():
+        if env_id not in pettingzoo.parallel_registry:
+            pettingzoo.register("parallel", env_id, entry_point="flowcov_env.env:parallel_env", kwargs={"scenario": scenario})
+        if env_id not in pettingzoo.aec_registry:
+            pettingzoo.register("aec", env_id, entry_point="flowcov_env.env:env", kwargs={"scenario": scenario})
+
+
+_register()

@@ -1,0 +1,103 @@
+"""The density of interest φ(q) = K(q)ᵀa, a Gaussian mixture, (11) and MODEL.md §1.
+
+K_j(q) = exp(−‖q − μ_j‖² / (2σ_j²)) / (σ_j √(2π)), the paper's normalisation (one-dimensional, kept as
+printed so the §5 numbers mean what they say). Lengths are in m; φ is in (mass units)/m² per unit of
+weight, and only ratios of H matter.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+FloatArray = NDArray[np.float64]
+
+__all__ = ["DensityConfig", "ZUO2016_SIGMAS_KM", "gaussian_kernels", "mixture_density", "grid_centres"]
+
+#: σ_j of the §5 preset, in km on the paper's 10 km × 10 km region (MODEL §1).
+ZUO2016_SIGMAS_KM = (2.0, 2.3, 2.4, 2.6, 3.6, 2.9, 2.6, 1.5, 3.0)
+
+
+def grid_centres(region: tuple[float, float, float, float], rows: int, cols: int) -> FloatArray:
+    """Centres of a rows × cols split of the region, row-major from the lower-left corner, (rows·cols, 2) m."""
+    x_min, x_max, y_min, y_max = region
+    xs = x_min + (np.arange(cols) + 0.5) * (x_max - x_min) / cols
+    ys = y_min + (np.arange(rows) + 0.5) * (y_max - y_min) / rows
+    return np.stack(np.meshgrid(xs, ys, indexing="xy"), axis=-1).reshape(-1, 2)
+
+
+def gaussian_kernels(points: FloatArray, centres: FloatArray, sigmas: FloatArray) -> FloatArray:
+    """K(q) at ``points`` (..., P, 2) for kernels ``centres`` (..., m, 2) and ``sigmas`` (m,): (..., P, m)."""
+    squared = np.sum((points[..., :, None, :] - centres[..., None, :, :]) ** 2, axis=-1)
+    return np.exp(-squared / (2.0 * sigmas**2)) / (sigmas * math.sqrt(2.0 * math.pi))
+
+
+def mixture_density(points: FloatArray, centres: FloatArray, sigmas: FloatArray, weights: FloatArray) -> FloatArray:
+    """φ(q) = K(q)ᵀa at ``points`` (..., P, 2) with weights (..., m): (..., P)."""
+    return np.einsum("...pm,...m->...p", gaussian_kernels(points, centres, sigmas), weights)
+
+
+@dataclass(frozen=True)
+class DensityConfig:
+    """How a scenario draws its density each episode.
+
+    The kernel centres are the cells of a ``rows × cols`` split of Q (the §5 preset is 3 × 3); the
+    kernel widths σ_j are given as fractions of the region's longer side (the §5 σ in km over 10 km).
+
+    Attributes:
+        rows: kernel rows.
+        cols: kernel columns.
+        sigma_fractions: σ_j / (longer side of Q), one per kernel.
+        weights: a_j (dimensionless, ≥ 0, not all 0), used unless ``random_weights``.
+        random_weights: draw a_j ~ U(weight_range) per episode (seeded).
+        weight_range: (low, high) for random weights, 0 ≤ low ≤ high.
+        centre_jitter: each centre moves by U(−j, j)·(cell size) per axis per episode, 0 ≤ j ≤ 0.5.
+    """
+
+    rows: int = 3
+    cols: int = 3
+    sigma_fractions: tuple[float, ...] = tuple(s / 10.0 for s in ZUO2016_SIGMAS_KM)
+    weights: tuple[float, ...] = (1.0,) * 9
+    random_weights: bool = False
+    weight_range: tuple[float, float] = (0.2, 1.0)
+    centre_jitter: float = 0.0
+
+    def __post_init__(self) -> None:
+        m = self.rows * self.cols
+        if self.rows < 1 or self.cols < 1:
+            raise ValueError(f"DensityConfig.rows and cols must be ≥ 1, got {self.rows} × {self.cols}")
+        if len(self.sigma_fractions) != m or min(self.sigma_fractions) <= 0:
+            raise ValueError(f"DensityConfig.sigma_fractions needs {m} positive values, got {self.sigma_fractions}")
+        if len(self.weights) != m or min(self.weights) < 0 or max(self.weights) <= 0:
+            raise ValueError(f"DensityConfig.weights needs {m} values ≥ 0, not all 0, got {self.weights}")
+        low, high = self.weight_range
+        if not 0 <= low <= high or high <= 0:
+            raise ValueError(f"DensityConfig.weight_range must satisfy 0 ≤ low ≤ high, high > 0, got {self.weight_range}")
+        if not 0 <= self.centre_jitter <= 0.5:
+            raise ValueError(f"DensityConfig.centre_jitter must be in [0, 0.5], got {self.centre_jitter}")
+
+    @property
+    def n_kernels(self) -> int:
+        return self.rows * self.cols
+
+    def sigmas(self, region: tuple[float, float, float, float]) -> FloatArray:
+        """σ_j in m for ``region``."""
+        side = max(region[1] - region[0], region[3] - region[2])
+        return np.asarray(self.sigma_fractions, dtype=np.float64) * side
+
+    def sample(
+        self, region: tuple[float, float, float, float], rng: np.random.Generator, batch_shape: tuple[int, ...] = ()
+    ) -> tuple[FloatArray, FloatArray]:
+        """Centres (*batch, m, 2) in m and weights (*batch, m) for one episode per batch entry."""
+        centres = np.broadcast_to(grid_centres(region, self.rows, self.cols), batch_shape + (self.n_kernels, 2)).copy()
+        if self.centre_jitter > 0:
+            cell = np.array([(region[1] - region[0]) / self.cols, (region[3] - region[2]) / self.rows])
+            centres += rng.uniform(-self.centre_jitter, self.centre_jitter, centres.shape) * cell
+        if self.random_weights:
+            weights = rng.uniform(*self.weight_range, size=batch_shape + (self.n_kernels,))
+        else:
+            weights = np.broadcast_to(np.asarray(self.weights, dtype=np.float64), batch_shape + (self.n_kernels,)).copy()
+        return centres, weights

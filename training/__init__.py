@@ -1,0 +1,1 @@
+"""Training utilities for ``flowcov_env`` (SB3 adaptors, training scripts)."""
