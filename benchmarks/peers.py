@@ -145,12 +145,45 @@ class _RssProbe:
         return max(0.0, _peak_rss_mb() - self.base_mb)
 
 
-def _load_note() -> str:
-    """1-minute load average: a figure above ~0.2 on an idle box means someone else is busy."""
-    try:
-        return f"load1 {os.getloadavg()[0]:.2f}"
-    except OSError:
-        return "load1 n/a"
+class _CpuProbe:
+    """CPU used by *other* processes during a timed window, in cores (Linux; None elsewhere).
+
+    System-wide busy time from /proc/stat minus this process's own CPU time, divided by wall
+    time. Anything much above ~0.05 means the figures were taken on a shared, busy machine.
+    """
+
+    def __init__(self) -> None:
+        self._t0 = time.perf_counter()
+        self._sys0 = self._system_busy_s()
+        self._own0 = self._own_cpu_s()
+
+    @staticmethod
+    def _system_busy_s() -> float | None:
+        try:
+            with open("/proc/stat", encoding="ascii") as fh:
+                fields = [float(x) for x in fh.readline().split()[1:]]
+        except (OSError, ValueError):
+            return None
+        idle = fields[3] + (fields[4] if len(fields) > 4 else 0.0)  # idle + iowait
+        busy = sum(fields[:8]) - idle  # user nice system idle iowait irq softirq steal
+        return busy / os.sysconf("SC_CLK_TCK")
+
+    @staticmethod
+    def _own_cpu_s() -> float:
+        t = os.times()
+        return t.user + t.system
+
+    def foreign_cores(self) -> float | None:
+        sys1 = self._system_busy_s()
+        if self._sys0 is None or sys1 is None:
+            return None
+        wall = time.perf_counter() - self._t0
+        own = self._own_cpu_s() - self._own0
+        return max(0.0, (sys1 - self._sys0 - own) / wall) if wall > 0 else None
+
+    def note(self) -> str:
+        cores = self.foreign_cores()
+        return "foreign CPU n/a" if cores is None else f"foreign CPU {cores:.2f} cores"
 
 
 # --------------------------------------------------------------------------------------------
@@ -293,12 +326,13 @@ def measure_parallel_env(
         if warmup_s > 0:
             run(clock() + warmup_s, None, record=False)
 
-        load = _load_note()
+        cpu = _CpuProbe()
         t_start = clock()
         n_steps, n_agent_steps = run(
             None if steps is not None else t_start + seconds, steps, record=True
         )
         elapsed = clock() - t_start
+        load = cpu.note()
         resets_in_window = len(reset_times)
 
         while len(reset_times) < min_reset_samples:
@@ -312,7 +346,7 @@ def measure_parallel_env(
     parts = [note] if note else []
     parts.append(
         f"{n_steps} steps in {elapsed:.2f} s, {resets_in_window} resets in window; "
-        f"actions pre-generated (pool {action_pool}); {load} at start"
+        f"actions pre-generated (pool {action_pool}); {load}"
         f"{'' if probe.hwm_reset else '; rss high-water mark not resettable'}"
     )
     return BenchResult(
@@ -520,10 +554,11 @@ def _bench_vmas(
 
     if warmup_s > 0:
         run(clock() + warmup_s, None, record=False)
-    load = _load_note()
+    cpu = _CpuProbe()
     t_start = clock()
     batch_steps = run(None if steps is not None else t_start + seconds, steps, record=True)
     elapsed = clock() - t_start
+    load = cpu.note()
     resets_in_window = len(reset_times)
     while len(reset_times) < 3:
         t0 = clock()
@@ -539,7 +574,7 @@ def _bench_vmas(
         f"{batch_steps} batch steps in {elapsed:.2f} s, {resets_in_window} full resets in window"
         f"{f', {partial_resets} partial' if partial_resets else ''}; "
         f"reset {reset_ms * 1000.0 / num_envs:.2f} us/env amortised; "
-        f"actions torch.rand per step; {load} at start"
+        f"actions torch.rand per step; {load}"
     )
     return BenchResult(
         name=f"VMAS simple_spread (N={n_agents}, {num_envs} envs, {device})",

@@ -33,7 +33,7 @@ In velocity mode an inner loop (feedback linearisation on the nominal model, ban
 computes the thrust and torque at every physics substep, within the same actuator bounds.
 
 ## Observation Space
-`Box(-inf, inf, (11 + 2(n-1),), float32)` per vessel, laid out by `flowcov_env.observation.ObservationLayout`
+`Box(low, high, (11 + 2(n-1),), float32)` per vessel, laid out by `flowcov_env.observation.ObservationLayout`
 (read it by name with `env.observation_layout.unpack(obs, env.observation_scales)`):
 
 | slice | feature | normalisation |
@@ -46,6 +46,9 @@ computes the thrust and torque at every physics substep, within the same actuato
 | 10:10+2(n-1) | other vessels' positions relative to this one, nearest first | / longer half-side of Q |
 | next  | decisions taken / max_cycles | - |
 | +2 (extra `"centroid"`) | own cell's centroid under the **true** φ, relative | / longer half-side |
+
+Each entry is clipped to its bound: ±4 for position, body velocities and current (a vessel 1.5 sides of Q
+outside it), ±8 for relative positions, [-1, 1] for the heading, [0, 1] for density and time.
 
 The default observation carries exactly what the paper's decentralised controller uses (its own state, the
 current and density measured where it is, the others' positions). The `centroid` extra is privileged: it
@@ -155,7 +158,7 @@ class FlowCoverageEnv(ParallelEnv):
         x_min, x_max, y_min, y_max = config.region
         self._area = (x_max - x_min) * (y_max - y_min)
         self._sigmas = config.density.sigmas(config.region)
-        self._observation_space = spaces.Box(-np.inf, np.inf, (self.observation_layout.size,), np.float32)
+        self._observation_space = spaces.Box(*self.observation_layout.bounds(), dtype=np.float32)
         self._action_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
         self.state_space = spaces.Box(-np.inf, np.inf, (8 * config.n_vessels + 3,), np.float32)
         self._rng = np.random.default_rng()
@@ -341,7 +344,7 @@ class FlowCoverageEnv(ParallelEnv):
             yaw_rate_radps=self.config.vessel.max_yaw_rate,
             current_mps=self.config.metric.speed,
             density_peak=float(self._density_grid.max()),
-            episode_cycles=self.config.max_cycles,
+            episode_cycles=self.max_cycles,
         )
 
     def _validate_actions(self, actions: dict[str, Any]) -> FloatArray:
@@ -376,11 +379,12 @@ class FlowCoverageEnv(ParallelEnv):
             tau = action * self._action_scale
         else:
             setpoint = self._setpoint_scale * np.where(action[:, :1] < 0, [0.25, 1.0], 1.0) * action
-        for substep in range(config.physics_substeps):
-            if config.action_mode == "velocity":
-                tau = velocity_tracking_input(nu, setpoint, config.vessel.coefficients, config.tracking_gain, self._action_scale)
-            eta, nu = rk4_substep(eta, nu, tau, self._coefficients, current_at, self.time + substep * h, h)
-            tau_sum += tau
+        with np.errstate(over="ignore", invalid="ignore"):  # a blow-up is detected and reported below
+            for substep in range(config.physics_substeps):
+                if config.action_mode == "velocity":
+                    tau = velocity_tracking_input(nu, setpoint, config.vessel.coefficients, config.tracking_gain, self._action_scale)
+                eta, nu = rk4_substep(eta, nu, tau, self._coefficients, current_at, self.time + substep * h, h)
+                tau_sum += tau
         speed_limit = DIVERGENCE_FACTOR * config.vessel.max_surge_speed * (1 + config.parameter_spread)
         bad = ~(np.all(np.isfinite(eta), axis=-1) & np.all(np.isfinite(nu), axis=-1)) | np.any(np.abs(nu[:, :2]) > speed_limit, axis=-1)
         if np.any(bad):

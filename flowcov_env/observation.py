@@ -7,7 +7,8 @@ magic index and gets physical units back (m, rad, m/s, rad/s).
 Normalisation scales (all from the scenario): positions by the half-sides of Q around its centre
 (Q maps to [−1, 1]²), relative positions by the longer half-side, body speeds by the full-thrust surge
 speed, yaw rate by the full-torque yaw rate, the current by the metric speed U, the density by its peak
-on the grid, time by the episode length.
+on the grid, time by the episode length. Every feature is then clipped to the bounds in
+:attr:`ObservationLayout.features`, which are also the observation space's.
 """
 
 from __future__ import annotations
@@ -19,7 +20,11 @@ from numpy.typing import NDArray
 
 FloatArray = NDArray[np.float64]
 
-__all__ = ["ObservationLayout", "ObservationScales", "build_observations"]
+__all__ = ["ObservationLayout", "ObservationScales", "build_observations", "FAR_BOUND"]
+
+#: Normalised positions, speeds and the current are clipped to ±FAR_BOUND (a vessel 1.5 sides outside Q,
+#: or 4 × its full-thrust speed); relative positions to twice that.
+FAR_BOUND = 4.0
 
 
 @dataclass(frozen=True)
@@ -55,18 +60,27 @@ class ObservationLayout:
     extras: tuple[str, ...] = ()
 
     @property
-    def features(self) -> tuple[tuple[str, int], ...]:
-        base = (("position", 2), ("heading", 2), ("body_velocity", 3), ("current", 2), ("density", 1),
-                ("neighbours", 2 * (self.n_vessels - 1)), ("time", 1))
-        return base + tuple((name, 2) for name in ("centroid",) if name in self.extras)
+    def features(self) -> tuple[tuple[str, int, float, float], ...]:
+        """(name, width, low, high): the clipping bounds, which are also the observation space's."""
+        far = FAR_BOUND
+        base = (("position", 2, -far, far), ("heading", 2, -1.0, 1.0), ("body_velocity", 3, -far, far),
+                ("current", 2, -far, far), ("density", 1, 0.0, 1.0),
+                ("neighbours", 2 * (self.n_vessels - 1), -2 * far, 2 * far), ("time", 1, 0.0, 1.0))
+        return base + tuple((name, 2, -2 * far, 2 * far) for name in ("centroid",) if name in self.extras)
+
+    def bounds(self) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
+        """Per-entry low and high of the observation vector (float32)."""
+        low = np.concatenate([np.full(width, lo) for _, width, lo, _ in self.features]).astype(np.float32)
+        high = np.concatenate([np.full(width, hi) for _, width, _, hi in self.features]).astype(np.float32)
+        return low, high
 
     @property
     def size(self) -> int:
-        return sum(width for _, width in self.features)
+        return sum(feature[1] for feature in self.features)
 
     def slices(self) -> dict[str, slice]:
         out, start = {}, 0
-        for name, width in self.features:
+        for name, width, _, _ in self.features:
             out[name] = slice(start, start + width)
             start += width
         return out
@@ -132,4 +146,5 @@ def build_observations(
         if centroids is None:
             raise ValueError("the 'centroid' observation extra needs the cell centroids")
         columns.append((centroids - positions) / scales.relative_m)
-    return np.concatenate(columns, axis=-1).astype(np.float32)
+    low, high = layout.bounds()
+    return np.clip(np.concatenate(columns, axis=-1).astype(np.float32), low, high)

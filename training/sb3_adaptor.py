@@ -811,7 +811,7 @@ class SubprocParallelEnvVecEnv(_ParallelEnvVecEnvBase):
 
     Same behaviour and results as :class:`ParallelEnvVecEnv`; exceptions raised
     in a worker are re-raised in the parent with the remote traceback attached
-    as a note.
+    (as a note on Python >= 3.11, as ``__cause__`` before).
 
     Parameters
     ----------
@@ -870,7 +870,11 @@ class SubprocParallelEnvVecEnv(_ParallelEnvVecEnvBase):
             elif first_error is None:
                 first_error, remote_tb = payload
                 if remote_tb:
-                    first_error.add_note(f"Raised in the worker process of copy {copy_index}:\n{remote_tb}")
+                    note = f"Raised in the worker process of copy {copy_index}:\n{remote_tb}"
+                    if hasattr(first_error, "add_note"):  # Python >= 3.11
+                        first_error.add_note(note)
+                    else:
+                        first_error.__cause__ = RuntimeError(note)
         if first_error is not None:
             raise first_error
         return results
