@@ -314,9 +314,7 @@ def measure_parallel_env(
                 _, _, terms, truncs, _ = env.step(actions)
                 n += 1
                 agent_steps += len(actions)
-                if not env.agents or all(
-                    terms.get(a, False) or truncs.get(a, False) for a in actions
-                ):
+                if not env.agents or all(terms.get(a, False) or truncs.get(a, False) for a in actions):
                     t0 = clock()
                     env.reset()
                     if record:
@@ -328,9 +326,7 @@ def measure_parallel_env(
 
         cpu = _CpuProbe()
         t_start = clock()
-        n_steps, n_agent_steps = run(
-            None if steps is not None else t_start + seconds, steps, record=True
-        )
+        n_steps, n_agent_steps = run(None if steps is not None else t_start + seconds, steps, record=True)
         elapsed = clock() - t_start
         load = cpu.note()
         resets_in_window = len(reset_times)
@@ -384,7 +380,7 @@ def _import_peer(peer: str) -> tuple[Any, str | None]:
     os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")  # mpe2 imports pygame
     try:
         return importlib.import_module(module_name), None
-    except Exception as exc:  # ImportError, or a broken install (e.g. missing shared lib)
+    except Exception as exc:  # noqa: BLE001 - ImportError, or a broken install (missing shared lib, ...)
         return None, (
             f"{dist} unavailable: cannot import {module_name} "
             f"({type(exc).__name__}: {exc}); install it with `pip install {dist}`"
@@ -635,7 +631,7 @@ def _subprocess_worker(conn: Any, func_name: str, kwargs: dict[str, Any]) -> Non
                 "wall_s": wall,
             }
         )
-    except BaseException as exc:  # report everything, including KeyboardInterrupt/SystemExit
+    except BaseException as exc:  # noqa: BLE001 - report everything to the parent, incl. SystemExit
         conn.send({"ok": False, "error": f"{type(exc).__name__}: {exc}", "tb": traceback.format_exc()})
     finally:
         conn.close()
@@ -740,7 +736,7 @@ def format_markdown_table(results: list[BenchResult], skipped: Mapping[str, str]
             f"| {r.name} | {r.n_agents} | {r.batch} | {fmt(r.env_steps_per_s)} | "
             f"{fmt(r.agent_steps_per_s)} | {fmt(r.reset_ms, 3)} | {fmt(r.peak_rss_mb, 1)} |"
         )
-    for name, reason in (skipped or {}).items():
+    for name in skipped or {}:
         lines.append(f"| {name} | | | skipped | | | |")
     notes = [f"- **{r.name}**: {r.note}" for r in results if r.note]
     notes += [f"- **{name}**: skipped: {reason}" for name, reason in (skipped or {}).items()]
@@ -754,9 +750,7 @@ def _main(argv: list[str] | None = None) -> int:
     parser.add_argument("--n-agents", type=int, default=8)
     parser.add_argument("--num-envs", type=int, default=1024, help="VMAS batch size")
     parser.add_argument("--torch-threads", type=int, default=None, help="VMAS: torch.set_num_threads")
-    parser.add_argument(
-        "--in-process", action="store_true", help="run in this process (memory figures polluted)"
-    )
+    parser.add_argument("--in-process", action="store_true", help="run in this process (memory figures polluted)")
     args = parser.parse_args(argv)
 
     jobs = [
@@ -769,6 +763,16 @@ def _main(argv: list[str] | None = None) -> int:
     ]
     results: list[BenchResult] = []
     skipped: dict[str, str] = {}
+    probe = _CpuProbe()
+    time.sleep(1.0)
+    busy = probe.foreign_cores()
+    if busy is not None and busy > 0.1:
+        print(
+            f"WARNING: other processes are using {busy:.2f} CPU cores; the figures below will be low "
+            "(torch's multi-threaded VMAS collapses under contention - try --torch-threads 1). "
+            "See 'foreign CPU' in the notes.",
+            file=sys.stderr,
+        )
     for func_name, peer, kw in jobs:
         kw = {**kw, "seconds": args.seconds, "seed": args.seed}
         if args.in_process:
@@ -786,8 +790,7 @@ def _main(argv: list[str] | None = None) -> int:
         + (
             "high-water-mark increase during the call, in this process"
             if args.in_process
-            else "peak RSS of a fresh spawned worker minus its bare-interpreter RSS "
-            "(includes imports)"
+            else "peak RSS of a fresh spawned worker minus its bare-interpreter RSS (includes imports)"
         )
     )
     return 0

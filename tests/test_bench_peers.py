@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 import sys
 from pathlib import Path
+from typing import ClassVar
 
 import numpy as np
 import pytest
@@ -15,14 +16,14 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:  # plain `pytest` does not put the repo root on sys.path
     sys.path.insert(0, str(ROOT))
 
-from benchmarks import peers  # noqa: E402
-from benchmarks.peers import BenchResult, measure_parallel_env  # noqa: E402
+from benchmarks import peers
+from benchmarks.peers import BenchResult, measure_parallel_env
 
 
 class ToyParallelEnv(ParallelEnv):
     """n agents, fixed episode length, every agent truncates at the end and leaves env.agents."""
 
-    metadata = {"name": "toy_v0"}
+    metadata: ClassVar[dict] = {"name": "toy_v0"}
 
     def __init__(self, n_agents: int = 3, episode_len: int = 7, discrete: bool = False):
         self.possible_agents = [f"a{i}" for i in range(n_agents)]
@@ -164,3 +165,21 @@ def test_format_markdown_table():
     table = peers.format_markdown_table([r], {"vmas": "not installed"})
     assert "| toy | 3 | 1 | 100 | 300 | 0.500 | 12.0 |" in table
     assert "vmas" in table and "not installed" in table
+
+
+def test_mpe2_smoke_if_installed():
+    pytest.importorskip("mpe2.simple_spread_v4")
+    res = peers.bench_mpe2_simple_spread(n_agents=3, steps=30, warmup_s=0.0)
+    assert res is not None and res.n_agents == 3 and res.batch == 1
+    assert _finite_positive(res.env_steps_per_s) and _finite_positive(res.reset_ms)
+    assert res.agent_steps_per_s == pytest.approx(res.env_steps_per_s * 3, rel=1e-12)
+    assert "1 resets in window" in res.note  # 30 steps, max_cycles=25
+
+
+def test_vmas_smoke_if_installed():
+    pytest.importorskip("vmas")
+    res = peers.bench_vmas_simple_spread(n_agents=2, num_envs=4, steps=6, warmup_s=0.0, max_steps=3, torch_threads=1)
+    assert res is not None and res.n_agents == 2 and res.batch == 4
+    assert _finite_positive(res.env_steps_per_s) and _finite_positive(res.reset_ms)
+    assert res.agent_steps_per_s == pytest.approx(res.env_steps_per_s * 2, rel=1e-12)
+    assert "2 full resets in window" in res.note
