@@ -10,11 +10,13 @@ from __future__ import annotations
 
 import pettingzoo
 
+from flowcov_env.batched import BatchedFlowCoverageEnv
 from flowcov_env.env import FlowCoverageEnv, SimulationError, env, parallel_env, raw_env
 from flowcov_env.scenarios import SCENARIOS, ScenarioConfig, make_scenario
 
 __all__ = [
     "FlowCoverageEnv",
+    "BatchedFlowCoverageEnv",
     "SimulationError",
     "ScenarioConfig",
     "SCENARIOS",

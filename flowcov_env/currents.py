@@ -49,6 +49,10 @@ class CurrentField(ABC):
     #: True when w does not depend on position, so the closed-form travel time of MODEL §4 applies.
     is_uniform: bool = True
 
+    #: True when D(T) = T·w(t) for every trip length T (a steady current, or one the metric holds at its
+    #: present value), so the warped fixed point of MODEL §4 is the frozen-current time itself.
+    mean_is_present: bool = False
+
     def initial_state(self, rng: np.random.Generator, batch_shape: tuple[int, ...] = ()) -> FloatArray:
         """State at t = 0 for ``batch_shape`` copies (deterministic currents carry no state)."""
         return np.zeros(batch_shape + (0,))
@@ -91,6 +95,8 @@ class ConstantCurrent(CurrentField):
     """
 
     velocity_xy: tuple[float, float] = (0.0, 0.0)
+
+    mean_is_present = True
 
     def uniform_velocity(self, state: FloatArray, t: FloatArray | float) -> FloatArray:
         batch = np.broadcast_shapes(np.shape(t), state.shape[:-1])
@@ -236,6 +242,8 @@ class GaussMarkovCurrent(CurrentField):
     direction_rate: float = 0.01
     direction_noise: float = 0.03
     direction_spread: float = math.pi / 2
+
+    mean_is_present = True
 
     def __post_init__(self) -> None:
         low, high = self.speed_bounds

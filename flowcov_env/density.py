@@ -13,6 +13,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from flowcov_env._numba import njit
+
 FloatArray = NDArray[np.float64]
 
 __all__ = ["DensityConfig", "ZUO2016_SIGMAS_KM", "gaussian_kernels", "mixture_density", "grid_centres"]
@@ -29,10 +31,18 @@ def grid_centres(region: tuple[float, float, float, float], rows: int, cols: int
     return np.stack(np.meshgrid(xs, ys, indexing="xy"), axis=-1).reshape(-1, 2)
 
 
+_SQRT_2PI = math.sqrt(2.0 * math.pi)
+
+
+def kernel_value(squared, sigma):
+    """K_j = exp(−‖q − μ_j‖² / (2σ_j²)) / (σ_j √(2π)) from the squared distance, for arrays and scalars."""
+    return np.exp(-squared / (2.0 * sigma**2)) / (sigma * _SQRT_2PI)
+
+
 def gaussian_kernels(points: FloatArray, centres: FloatArray, sigmas: FloatArray) -> FloatArray:
     """K(q) at ``points`` (..., P, 2) for kernels ``centres`` (..., m, 2) and ``sigmas`` (m,): (..., P, m)."""
     squared = np.sum((points[..., :, None, :] - centres[..., None, :, :]) ** 2, axis=-1)
-    return np.exp(-squared / (2.0 * sigmas**2)) / (sigmas * math.sqrt(2.0 * math.pi))
+    return kernel_value(squared, sigmas)
 
 
 def mixture_density(points: FloatArray, centres: FloatArray, sigmas: FloatArray, weights: FloatArray) -> FloatArray:
@@ -101,3 +111,19 @@ class DensityConfig:
         else:
             weights = np.broadcast_to(np.asarray(self.weights, dtype=np.float64), batch_shape + (self.n_kernels,)).copy()
         return centres, weights
+
+
+_kernel_value = njit(inline="always")(kernel_value)
+
+
+@njit
+def mixture_density_kernel(points, centres, sigmas, weights, out):
+    """:func:`mixture_density` for one batch axis: points (B, P, 2), centres (B, m, 2), weights (B, m) -> out (B, P)."""
+    for b in range(points.shape[0]):
+        for p in range(points.shape[1]):
+            total = 0.0
+            for j in range(centres.shape[1]):
+                dx = points[b, p, 0] - centres[b, j, 0]
+                dy = points[b, p, 1] - centres[b, j, 1]
+                total += _kernel_value(dx * dx + dy * dy, sigmas[j]) * weights[b, j]
+            out[b, p] = total

@@ -89,7 +89,6 @@ with `on_numerical_failure="truncate"`, ends the episode keeping the last good s
 from __future__ import annotations
 
 import functools
-import math
 from typing import Any
 
 import numpy as np
@@ -98,23 +97,61 @@ from numpy.typing import NDArray
 from pettingzoo import ParallelEnv
 from pettingzoo.utils.conversions import parallel_to_aec
 
+from flowcov_env import core
+from flowcov_env.core import DIVERGENCE_FACTOR, StepModel
 from flowcov_env.density import mixture_density
-from flowcov_env.metric import travel_cost
-from flowcov_env.observation import ObservationLayout, ObservationScales, build_observations
-from flowcov_env.partition import CellStatistics, Grid, cell_statistics
+from flowcov_env.observation import ObservationLayout
+from flowcov_env.partition import CellStatistics, Grid
 from flowcov_env.scenarios import ScenarioConfig, make_scenario
-from flowcov_env.vessel import rk4_substep, velocity_tracking_input
 
 FloatArray = NDArray[np.float64]
 
-__all__ = ["FlowCoverageEnv", "SimulationError", "parallel_env", "env", "raw_env"]
-
-#: |u| or |v| beyond this multiple of the full-thrust speed is a numerical blow-up, not physics.
-DIVERGENCE_FACTOR = 50.0
+__all__ = ["FlowCoverageEnv", "SimulationError", "parallel_env", "env", "raw_env", "DIVERGENCE_FACTOR",
+           "validate_action_dict", "resolve_config"]
 
 
 class SimulationError(FloatingPointError):
     """The simulated state became non-finite or diverged; the env's state is left as it was before the step."""
+
+
+def resolve_config(scenario: str | ScenarioConfig, max_cycles: int | None, overrides: dict[str, Any]) -> ScenarioConfig:
+    """The scenario config from a preset name or a config, with ``max_cycles`` and keyword overrides."""
+    if max_cycles is not None:
+        overrides["max_cycles"] = max_cycles
+    if isinstance(scenario, ScenarioConfig):
+        return scenario.replace(**overrides)
+    if isinstance(scenario, str):
+        return make_scenario(scenario, **overrides)
+    raise TypeError(f"scenario must be a preset name or a ScenarioConfig, got {type(scenario).__name__}")
+
+
+def validate_action_dict(actions: Any, agents: list[str]) -> FloatArray:
+    """One (n, 2) float64 array from a dict of per-agent actions, clipped to [−1, 1]; refuses with
+    ``ValueError`` naming the agent: a non-dict, missing or extra keys, a wrong shape, NaN or inf."""
+    if not isinstance(actions, dict):
+        raise ValueError(f"actions must be a dict keyed by agent, got {type(actions).__name__}")
+    out = None
+    if len(actions) == len(agents) and all(a in actions for a in agents):
+        try:
+            out = np.array([actions[a] for a in agents], dtype=np.float64)
+        except (ValueError, TypeError):
+            out = None
+        if out is not None and (out.shape != (len(agents), 2) or not np.isfinite(out).all()):
+            out = None
+    if out is None:
+        missing = [a for a in agents if a not in actions]
+        extra = [a for a in actions if a not in agents]
+        if missing or extra:
+            raise ValueError(f"actions must have exactly the live agents' keys: missing {missing}, unexpected {extra}")
+        out = np.empty((len(agents), 2))
+        for index, agent in enumerate(agents):
+            value = np.asarray(actions[agent], dtype=np.float64)
+            if value.shape != (2,):
+                raise ValueError(f"action of {agent!r} must have shape (2,), got {value.shape}")
+            if not np.all(np.isfinite(value)):
+                raise ValueError(f"action of {agent!r} contains NaN or inf: {value.tolist()}")
+            out[index] = value
+    return np.clip(out, -1.0, 1.0, out=out)
 
 
 class FlowCoverageEnv(ParallelEnv):
@@ -136,34 +173,27 @@ class FlowCoverageEnv(ParallelEnv):
     ) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
-        if max_cycles is not None:
-            overrides["max_cycles"] = max_cycles
-        if isinstance(scenario, ScenarioConfig):
-            config = scenario.replace(**overrides)
-        elif isinstance(scenario, str):
-            config = make_scenario(scenario, **overrides)
-        else:
-            raise TypeError(f"scenario must be a preset name or a ScenarioConfig, got {type(scenario).__name__}")
+        config = resolve_config(scenario, max_cycles, overrides)
         self.config: ScenarioConfig = config
         self.render_mode = render_mode
         self.max_cycles: int = config.max_cycles
-        self.grid = Grid(config.region, config.grid_cells, config.grid_cells)
-        self._grid_points = self.grid.points
+        self._model = StepModel(config)
+        self.grid: Grid = self._model.grid
+        self._grid_points = self._model.grid_points
         self.possible_agents = [f"asv_{i}" for i in range(config.n_vessels)]
         self.agents: list[str] = []
-        self.observation_layout = ObservationLayout(config.n_vessels, tuple(config.observation_extras))
-        vessel = config.vessel
-        self._action_scale = np.array([vessel.thrust_max, vessel.torque_max])
-        self._setpoint_scale = np.array([config.speed_setpoint_max, config.yaw_rate_setpoint_max])
-        x_min, x_max, y_min, y_max = config.region
-        self._area = (x_max - x_min) * (y_max - y_min)
-        self._sigmas = config.density.sigmas(config.region)
+        self.observation_layout: ObservationLayout = self._model.observation_layout
+        self._action_scale = self._model.action_scale
+        self._area = self._model.area
+        self._sigmas = self._model.sigmas
         self._observation_space = spaces.Box(*self.observation_layout.bounds(), dtype=np.float32)
         self._action_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
         self.state_space = spaces.Box(-np.inf, np.inf, (8 * config.n_vessels + 3,), np.float32)
         self._rng = np.random.default_rng()
         self._renderer: Any = None
         self._episode_started = False
+        self.time = 0.0
+        self.cycle = 0
 
     # ------------------------------------------------------------------ PettingZoo API
     @functools.lru_cache(maxsize=None)
@@ -177,28 +207,30 @@ class FlowCoverageEnv(ParallelEnv):
     def reset(self, seed: int | None = None, options: dict | None = None) -> tuple[dict, dict]:
         if seed is not None:
             self._rng = np.random.default_rng(seed)
-        config, rng, n = self.config, self._rng, self.config.n_vessels
-        x_min, x_max, y_min, y_max = config.region
-        positions = rng.uniform([x_min, y_min], [x_max, y_max], size=(n, 2))
-        headings = rng.uniform(-math.pi, math.pi, size=(n, 1))
-        self._eta = np.concatenate([positions, headings], axis=-1)
-        self._nu = np.zeros((n, 3))
-        spread = config.parameter_spread
-        self._coefficients = config.vessel.coefficients * rng.uniform(1 - spread, 1 + spread, size=(n, 6)) if spread > 0 \
-            else np.broadcast_to(config.vessel.coefficients, (n, 6)).copy()
-        self._kernel_centres, self._kernel_weights = config.density.sample(config.region, rng)
-        self._density_grid = mixture_density(self._grid_points, self._kernel_centres, self._sigmas, self._kernel_weights)
-        self._current_state = config.current.initial_state(rng)
+        model, n = self._model, self.config.n_vessels
+        model.prefetch()
+        start = core.draw_episode(model, self._rng)
+        # every array of the state keeps a leading batch axis of 1: the pipeline's functions are batched
+        self._eta_b = start.eta[None]
+        self._nu_b = np.zeros((1, n, 3))
+        self._coefficients_b = start.coefficients[None]
+        self._kernel_centres, self._kernel_weights = start.kernel_centres, start.kernel_weights
+        self._centres_b, self._weights_b = start.kernel_centres[None], start.kernel_weights[None]
+        self._density_grid = start.density_grid
+        self._density_b = start.density_grid[None]
+        self._current_state = start.current_state
         self.time = 0.0
         self.cycle = 0
         self._last_tau = np.zeros((n, 2))
         self._effort = np.zeros(n)
         self.agents = list(self.possible_agents)
-        self._h_ref = float(self._density_grid.sum() * self.grid.cell_area * self._area / n)
-        self.observation_scales = self._make_scales()
-        self._stats = self._partition(self._eta[:, :2])
+        self._h_ref = start.cost_reference
+        self._h_ref_b = np.array([start.cost_reference])
+        self.observation_scales = core.observation_scales(model, start.density_peak)
+        self._stats_b = self._partition_b(self._eta_b[..., :2])
+        self._stats = core.unbatched(self._stats_b)
         self._previous_cost = float(self._stats.total_cost)
-        self._tracks = [self._eta[:, :2].copy()]
+        self._tracks = [self._eta_b[0, :, :2].copy()]
         self._episode_started = True
         observations = self._observe()
         infos = self._infos(numerical_failure=False)
@@ -211,24 +243,30 @@ class FlowCoverageEnv(ParallelEnv):
             raise RuntimeError("call reset() before step()")
         if not self.agents:
             raise RuntimeError("the episode has ended (all agents truncated); call reset()")
-        action_array = self._validate_actions(actions)
-        try:
-            eta, nu, tau_mean = self._integrate(action_array)
-        except SimulationError as error:
-            if self.config.on_numerical_failure == "raise":
-                raise
+        model, config = self._model, self.config
+        action = validate_action_dict(actions, self.agents)
+        t = np.array([self.time])
+        eta, nu, tau_mean, bad = core.integrate(model, self._eta_b, self._nu_b, self._coefficients_b, action[None],
+                                                self._current_state[None], t)
+        if bad.any():
+            error = self._divergence(eta[0], nu[0], bad[0])
+            if config.on_numerical_failure == "raise":
+                raise error
             return self._fail(str(error))
-        self._eta, self._nu = eta, nu
-        self._last_tau = tau_mean
-        self._effort += np.sum((tau_mean / self._action_scale) ** 2, axis=-1) * self.config.control_period
-        self._current_state = self.config.current.advance(self._current_state, self.time, self.config.control_period, self._rng)
-        self.time += self.config.control_period
+        self._eta_b, self._nu_b = eta, nu
+        self._last_tau = tau_mean[0]
+        self._effort += np.sum((self._last_tau / self._action_scale) ** 2, axis=-1) * config.control_period
+        self._current_state = core.advance_current(model, self._current_state[None], t, [self._rng])[0]
+        self.time += config.control_period
         self.cycle += 1
-        self._stats = self._partition(self._eta[:, :2])
-        cost = float(self._stats.total_cost)
-        rewards = self._rewards(cost)
+        self._stats_b = self._partition_b(eta[..., :2])
+        self._stats = stats = core.unbatched(self._stats_b)
+        cost = float(stats.total_cost)
+        values = core.rewards(model, np.array([cost]), np.array([self._previous_cost]), self._stats_b.cell_costs,
+                              eta[..., :2], self._h_ref_b)[0]
+        rewards = dict(zip(self.possible_agents, values.tolist()))
         self._previous_cost = cost
-        self._tracks.append(self._eta[:, :2].copy())
+        self._tracks.append(eta[0, :, :2].copy())
         observations = self._observe()
         infos = self._infos(numerical_failure=False)
         truncated = self.cycle >= self.max_cycles
@@ -244,14 +282,9 @@ class FlowCoverageEnv(ParallelEnv):
         """Global state for centralised critics, (8n + 3,): per vessel its normalised position (2),
         heading (cos ψ, sin ψ), body velocities (3) and measured density, then the current / U and the
         time fraction (the same normalisation as the observations)."""
-        scales = self.observation_scales
-        positions = (self._eta[:, :2] - np.asarray(scales.centre_m)) / np.asarray(scales.half_extent_m)
-        heading = np.stack([np.cos(self._eta[:, 2]), np.sin(self._eta[:, 2])], axis=-1)
-        body = self._nu / np.array([scales.speed_mps, scales.speed_mps, scales.yaw_rate_radps])
-        phi = mixture_density(self._eta[:, :2], self._kernel_centres, self._sigmas, self._kernel_weights)
-        w = self.config.current.uniform_velocity(self._current_state, self.time) / scales.current_mps
-        per_vessel = np.concatenate([positions, heading, body, phi[:, None] / scales.density_peak], axis=-1).ravel()
-        return np.concatenate([per_vessel, w.ravel(), [self.cycle / self.max_cycles]]).astype(np.float32)
+        return core.global_state(self._model, self.observation_scales, self._eta_b, self._nu_b,
+                                 self._current_state[None], np.array([self.time]), self._centres_b,
+                                 self._weights_b, np.array([self.cycle]))[0]
 
     def render(self) -> NDArray[np.uint8] | None:
         if self.render_mode is None:
@@ -295,12 +328,12 @@ class FlowCoverageEnv(ParallelEnv):
         """Labels, masses, centroids and cell costs for ``positions`` (n, 2) m (the vessels' by default)."""
         if positions is None:
             return self._stats
-        return self._partition(np.asarray(positions, dtype=np.float64))
+        return core.unbatched(self._partition_b(np.asarray(positions, dtype=np.float64)[None]))
 
     @property
     def vessel_states(self) -> tuple[FloatArray, FloatArray]:
         """Copies of η (n, 3) and ν (n, 3)."""
-        return self._eta.copy(), self._nu.copy()
+        return self._eta_b[0].copy(), self._nu_b[0].copy()
 
     @property
     def density_grid(self) -> FloatArray:
@@ -333,110 +366,49 @@ class FlowCoverageEnv(ParallelEnv):
         return self._last_tau.copy()
 
     # ------------------------------------------------------------------ internals
-    def _make_scales(self) -> ObservationScales:
-        x_min, x_max, y_min, y_max = self.config.region
-        half = (0.5 * (x_max - x_min), 0.5 * (y_max - y_min))
-        return ObservationScales(
-            centre_m=(0.5 * (x_min + x_max), 0.5 * (y_min + y_max)),
-            half_extent_m=half,
-            relative_m=max(half),
-            speed_mps=self.config.vessel.max_surge_speed,
-            yaw_rate_radps=self.config.vessel.max_yaw_rate,
-            current_mps=self.config.metric.speed,
-            density_peak=float(self._density_grid.max()),
-            episode_cycles=self.max_cycles,
+    @property
+    def _eta(self) -> FloatArray:
+        return self._eta_b[0]
+
+    @property
+    def _nu(self) -> FloatArray:
+        return self._nu_b[0]
+
+    @property
+    def _coefficients(self) -> FloatArray:
+        """The vessels' coefficients (n, 6), a view: writing it changes the model of this episode."""
+        return self._coefficients_b[0]
+
+    def _partition_b(self, positions: FloatArray) -> CellStatistics:
+        return core.partition(self._model, positions, self._density_b, self._current_state[None],
+                              np.array([self.time]))
+
+    def _divergence(self, eta: FloatArray, nu: FloatArray, bad: NDArray[np.bool_]) -> SimulationError:
+        which = [self.possible_agents[i] for i in np.flatnonzero(bad)]
+        return SimulationError(
+            f"vessel state diverged at t = {self.time:.6g} s (cycle {self.cycle}) for {which}: "
+            f"eta = {eta[bad].tolist()}, nu = {nu[bad].tolist()}; the env state was not changed"
         )
 
-    def _validate_actions(self, actions: dict[str, Any]) -> FloatArray:
-        if not isinstance(actions, dict):
-            raise ValueError(f"actions must be a dict keyed by agent, got {type(actions).__name__}")
-        missing = [a for a in self.agents if a not in actions]
-        extra = [a for a in actions if a not in self.agents]
-        if missing or extra:
-            raise ValueError(f"actions must have exactly the live agents' keys: missing {missing}, unexpected {extra}")
-        out = np.empty((len(self.agents), 2))
-        for index, agent in enumerate(self.agents):
-            value = np.asarray(actions[agent], dtype=np.float64)
-            if value.shape != (2,):
-                raise ValueError(f"action of {agent!r} must have shape (2,), got {value.shape}")
-            if not np.all(np.isfinite(value)):
-                raise ValueError(f"action of {agent!r} contains NaN or inf: {value.tolist()}")
-            out[index] = value
-        return np.clip(out, -1.0, 1.0)
-
-    def _integrate(self, action: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
-        """η, ν after one control period and the mean input over it; raises SimulationError on blow-up."""
-        config = self.config
-        h = config.control_period / config.physics_substeps
-        current, current_state = config.current, self._current_state
-
-        def current_at(points: FloatArray, t: float | FloatArray) -> FloatArray:
-            return current.velocity(current_state, points, t)
-
-        eta, nu = self._eta, self._nu
-        tau_sum = np.zeros_like(action)
-        if config.action_mode == "thrust":
-            tau = action * self._action_scale
-        else:
-            setpoint = self._setpoint_scale * np.where(action[:, :1] < 0, [0.25, 1.0], 1.0) * action
-        with np.errstate(over="ignore", invalid="ignore"):  # a blow-up is detected and reported below
-            for substep in range(config.physics_substeps):
-                if config.action_mode == "velocity":
-                    tau = velocity_tracking_input(nu, setpoint, config.vessel.coefficients, config.tracking_gain, self._action_scale)
-                eta, nu = rk4_substep(eta, nu, tau, self._coefficients, current_at, self.time + substep * h, h)
-                tau_sum += tau
-        speed_limit = DIVERGENCE_FACTOR * config.vessel.max_surge_speed * (1 + config.parameter_spread)
-        bad = ~(np.all(np.isfinite(eta), axis=-1) & np.all(np.isfinite(nu), axis=-1)) | np.any(np.abs(nu[:, :2]) > speed_limit, axis=-1)
-        if np.any(bad):
-            which = [self.possible_agents[i] for i in np.flatnonzero(bad)]
-            raise SimulationError(
-                f"vessel state diverged at t = {self.time:.6g} s (cycle {self.cycle}) for {which}: "
-                f"eta = {eta[bad].tolist()}, nu = {nu[bad].tolist()}; the env state was not changed"
-            )
-        np.mod(eta[:, 2] + math.pi, 2 * math.pi, out=eta[:, 2])
-        eta[:, 2] -= math.pi
-        return eta, nu, tau_sum / config.physics_substeps
-
-    def _partition(self, positions: FloatArray) -> CellStatistics:
-        config = self.config
-        costs = travel_cost(positions, self._grid_points, config.metric, config.current, self._current_state, self.time)
-        return cell_statistics(costs, self._density_grid, self._grid_points, self.grid.cell_area, positions)
-
-    def _rewards(self, cost: float) -> dict[str, float]:
-        config, n = self.config, self.config.n_vessels
-        if config.reward == "team":
-            values = np.full(n, -cost / self._h_ref)
-        elif config.reward == "improvement":
-            values = np.full(n, (self._previous_cost - cost) / self._h_ref)
-        else:
-            values = -n * self._stats.cell_costs / self._h_ref
-        values = values - config.boundary_penalty * self._distance_outside() / math.sqrt(self._area / n)
-        return {agent: float(values[i]) for i, agent in enumerate(self.possible_agents)}
-
-    def _distance_outside(self) -> FloatArray:
-        x_min, x_max, y_min, y_max = self.config.region
-        x, y = self._eta[:, 0], self._eta[:, 1]
-        dx = np.maximum(0.0, np.maximum(x_min - x, x - x_max))
-        dy = np.maximum(0.0, np.maximum(y_min - y, y - y_max))
-        return np.hypot(dx, dy)
-
     def _observe(self) -> dict[str, NDArray[np.float32]]:
-        positions = self._eta[:, :2]
-        w = self.config.current.velocity(self._current_state, positions, self.time)
-        phi = mixture_density(positions, self._kernel_centres, self._sigmas, self._kernel_weights)
-        obs = build_observations(self.observation_layout, self.observation_scales, self._eta, self._nu, w, phi,
-                                 self.cycle, self._stats.centroids)
-        return {agent: obs[i] for i, agent in enumerate(self.possible_agents)}
+        obs = core.observe(self._model, self.observation_scales, self._eta_b, self._nu_b, self._current_state[None],
+                           np.array([self.time]), self._centres_b, self._weights_b, np.array([self.cycle]),
+                           self._stats_b.centroids)[0]
+        return dict(zip(self.possible_agents, obs))
 
     def _infos(self, numerical_failure: bool) -> dict[str, dict[str, Any]]:
         stats, cost = self._stats, float(self._stats.total_cost)
+        positions = self._eta_b[0, :, :2].copy()
+        centroids = stats.centroids.copy()
+        cell_costs = stats.cell_costs.tolist()
+        masses = stats.masses.tolist()
         return {
             agent: {
                 "coverage_cost": cost,
-                "cell_cost": float(stats.cell_costs[i]),
-                "position": self._eta[i, :2].copy(),
-                "cell_mass": float(stats.masses[i]),
-                "centroid": stats.centroids[i].copy(),
+                "cell_cost": cell_costs[i],
+                "position": positions[i],
+                "cell_mass": masses[i],
+                "centroid": centroids[i],
                 "numerical_failure": numerical_failure,
             }
             for i, agent in enumerate(self.possible_agents)

@@ -13,14 +13,17 @@ on the grid, time by the episode length. Every feature is then clipped to the bo
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 
+from flowcov_env._numba import njit
+
 FloatArray = NDArray[np.float64]
 
-__all__ = ["ObservationLayout", "ObservationScales", "build_observations", "FAR_BOUND"]
+__all__ = ["ObservationLayout", "ObservationScales", "build_observations", "build_observations_compiled", "FAR_BOUND"]
 
 #: Normalised positions, speeds and the current are clipped to ±FAR_BOUND (a vessel 1.5 sides outside Q,
 #: or 4 × its full-thrust speed); relative positions to twice that.
@@ -29,7 +32,10 @@ FAR_BOUND = 4.0
 
 @dataclass(frozen=True)
 class ObservationScales:
-    """Divisors that map physical quantities into the observation (units in the names)."""
+    """Divisors that map physical quantities into the observation (units in the names).
+
+    ``density_peak`` is a float for one environment, or one value per copy ((B,)) for a batch of them.
+    """
 
     centre_m: tuple[float, float]
     half_extent_m: tuple[float, float]
@@ -89,12 +95,15 @@ class ObservationLayout:
         """Physical quantities from observations (..., size): m, rad, m/s, rad/s, density units, cycles."""
         obs = np.asarray(observation, dtype=np.float64)
         parts = {name: obs[..., s] for name, s in self.slices().items()}
+        peak = np.asarray(scales.density_peak, dtype=np.float64)
+        if peak.ndim:  # one peak per copy of a batch: (B,) against observations (B, n, size)
+            peak = peak.reshape(peak.shape + (1,) * (obs.ndim - 1 - peak.ndim))
         out = {
             "position": np.asarray(scales.centre_m) + parts["position"] * np.asarray(scales.half_extent_m),
             "heading": np.arctan2(parts["heading"][..., 1], parts["heading"][..., 0]),
             "body_velocity": parts["body_velocity"] * np.array([scales.speed_mps, scales.speed_mps, scales.yaw_rate_radps]),
             "current": parts["current"] * scales.current_mps,
-            "density": parts["density"][..., 0] * scales.density_peak,
+            "density": parts["density"][..., 0] * peak,
             "neighbours": parts["neighbours"].reshape(obs.shape[:-1] + (self.n_vessels - 1, 2)) * scales.relative_m,
             "time": parts["time"][..., 0] * scales.episode_cycles,
         }
@@ -138,7 +147,7 @@ def build_observations(
         np.stack([np.cos(eta[..., 2]), np.sin(eta[..., 2])], axis=-1),
         nu / np.array([scales.speed_mps, scales.speed_mps, scales.yaw_rate_radps]),
         current / scales.current_mps,
-        density[..., None] / scales.density_peak,
+        density[..., None] / np.asarray(scales.density_peak, dtype=np.float64)[..., None, None],
         neighbours / scales.relative_m,
         time,
     ]
@@ -148,3 +157,117 @@ def build_observations(
         columns.append((centroids - positions) / scales.relative_m)
     low, high = layout.bounds()
     return np.clip(np.concatenate(columns, axis=-1).astype(np.float32), low, high)
+
+
+# ---------------------------------------------------------------------------------------------- compiled
+@njit
+def _observation_kernel(eta, nu, current, current_stride, density, cycle, centroids, with_centroid, centre, half, relative,
+                        body_scale, current_scale, density_peak, episode_cycles, low, high, offsets, out):
+    """:func:`build_observations` for (B, n) vessels into ``out`` (B, n, size) float32.
+
+    ``offsets`` are the start columns of position, heading, body_velocity, current, density, neighbours,
+    time and centroid (from :meth:`ObservationLayout.slices`); ``current`` is (B, n, 2) with
+    ``current_stride`` 1, or (B, 1, 2) with stride 0 for a uniform current.
+    """
+    n = eta.shape[1]
+    distance = np.empty(n)
+    order = np.empty(n, dtype=np.int64)
+    for b in range(eta.shape[0]):
+        time = np.float64(cycle[b]) / episode_cycles
+        for i in range(n):
+            row = out[b, i]
+            px, py = eta[b, i, 0], eta[b, i, 1]
+            values = (
+                (offsets[0], (px - centre[0]) / half[0]), (offsets[0] + 1, (py - centre[1]) / half[1]),
+                (offsets[1], math.cos(eta[b, i, 2])), (offsets[1] + 1, math.sin(eta[b, i, 2])),
+                (offsets[2], nu[b, i, 0] / body_scale[0]), (offsets[2] + 1, nu[b, i, 1] / body_scale[1]),
+                (offsets[2] + 2, nu[b, i, 2] / body_scale[2]),
+                (offsets[3], current[b, i * current_stride, 0] / current_scale),
+                (offsets[3] + 1, current[b, i * current_stride, 1] / current_scale),
+                (offsets[4], density[b, i] / density_peak[b]),
+                (offsets[6], time),
+            )
+            for column, value in values:
+                row[column] = min(max(np.float32(value), low[column]), high[column])
+            # the others, nearest first, ties by index (the reference's stable argsort)
+            count = 0
+            for j in range(n):
+                if j == i:
+                    continue
+                dx = eta[b, j, 0] - px
+                dy = eta[b, j, 1] - py
+                d = dx * dx + dy * dy
+                k = count
+                while k > 0 and distance[k - 1] > d:
+                    distance[k] = distance[k - 1]
+                    order[k] = order[k - 1]
+                    k -= 1
+                distance[k] = d
+                order[k] = j
+                count += 1
+            for k in range(n - 1):
+                j = order[k]
+                column = offsets[5] + 2 * k
+                value_x = np.float32((eta[b, j, 0] - px) / relative)
+                value_y = np.float32((eta[b, j, 1] - py) / relative)
+                row[column] = min(max(value_x, low[column]), high[column])
+                row[column + 1] = min(max(value_y, low[column + 1]), high[column + 1])
+            if with_centroid:
+                column = offsets[7]
+                value_x = np.float32((centroids[b, i, 0] - px) / relative)
+                value_y = np.float32((centroids[b, i, 1] - py) / relative)
+                row[column] = min(max(value_x, low[column]), high[column])
+                row[column + 1] = min(max(value_y, low[column + 1]), high[column + 1])
+
+
+def build_observations_compiled(
+    layout: ObservationLayout,
+    scales: ObservationScales,
+    eta: FloatArray,
+    nu: FloatArray,
+    current: FloatArray,
+    density: FloatArray,
+    cycle: FloatArray,
+    centroids: FloatArray | None = None,
+) -> NDArray[np.float32]:
+    """:func:`build_observations` through the compiled kernel, for arrays with one batch axis (B, n, ·).
+
+    ``current`` is (B, n, 2) or, for a uniform current, (B, 2); ``cycle`` and a per-copy ``density_peak``
+    are (B,). Same values as the reference (tested); needs numba.
+    """
+    batch, n = eta.shape[0], eta.shape[1]
+    with_centroid = "centroid" in layout.extras
+    if with_centroid and centroids is None:
+        raise ValueError("the 'centroid' observation extra needs the cell centroids")
+    cached = _compiled_constants(layout)
+    offsets, low, high = cached
+    stride = 1
+    if current.ndim == 2:
+        current, stride = current[:, None, :], 0
+    peak = np.asarray(scales.density_peak, dtype=np.float64)
+    if peak.shape != (batch,):
+        peak = np.full(batch, float(peak))
+    cycle = np.asarray(cycle, dtype=np.float64)
+    if cycle.shape != (batch,):
+        cycle = np.full(batch, float(cycle))
+    out = np.empty((batch, n, layout.size), dtype=np.float32)
+    _observation_kernel(eta, nu, current, stride, density, cycle,
+                        centroids if with_centroid else eta[..., :2], with_centroid,
+                        np.asarray(scales.centre_m, dtype=np.float64), np.asarray(scales.half_extent_m, dtype=np.float64),
+                        float(scales.relative_m), np.array([scales.speed_mps, scales.speed_mps, scales.yaw_rate_radps]),
+                        float(scales.current_mps), peak, float(scales.episode_cycles), low, high, offsets, out)
+    return out
+
+
+_CONSTANTS: dict[ObservationLayout, tuple[NDArray[np.int64], NDArray[np.float32], NDArray[np.float32]]] = {}
+
+
+def _compiled_constants(layout: ObservationLayout):
+    constants = _CONSTANTS.get(layout)
+    if constants is None:
+        slices = layout.slices()
+        names = ("position", "heading", "body_velocity", "current", "density", "neighbours", "time", "centroid")
+        offsets = np.array([slices[name].start if name in slices else -1 for name in names], dtype=np.int64)
+        constants = (offsets, *layout.bounds())
+        _CONSTANTS[layout] = constants
+    return constants

@@ -19,6 +19,8 @@ from dataclasses import dataclass, fields
 import numpy as np
 from numpy.typing import NDArray
 
+from flowcov_env._numba import njit, prange
+
 FloatArray = NDArray[np.float64]
 
 __all__ = [
@@ -27,8 +29,14 @@ __all__ = [
     "CYBERSHIP2",
     "ASV_10M",
     "body_acceleration",
+    "body_rates",
     "earth_rates",
+    "kinematic_rates",
+    "rk4_combine",
+    "rk4_stage",
+    "tracking_law",
     "rk4_substep",
+    "state_is_sound",
     "velocity_tracking_input",
 ]
 
@@ -120,6 +128,49 @@ CYBERSHIP2 = VesselParams(
 ASV_10M = CYBERSHIP2.froude_scaled(8.0, source="CyberShip II Froude-scaled by λ = 8 (flowcov_env)")
 
 
+def body_rates(u, v, r, tau_u, tau_r, m_u, m_v, m_r, d_u, d_v, d_r):
+    """ν̇ = (u̇, v̇, ṙ) from the dynamics (3), with m_uv = m_u − m_v, component by component.
+
+    Written once for numpy arrays and scalars alike: the numpy functions below and the compiled
+    integrator (:mod:`flowcov_env.kernels`) both call it.
+    """
+    u_dot = (tau_u + m_v * v * r - d_u * u) / m_u
+    v_dot = (-m_u * u * r - d_v * v) / m_v
+    r_dot = (tau_r + (m_u - m_v) * u * v - d_r * r) / m_r
+    return u_dot, v_dot, r_dot
+
+
+def kinematic_rates(psi, u, v, r, w_x, w_y):
+    """η̇ = (ẋ, ẏ, ψ̇) from the kinematics (2) with the current (w_x, w_y), component by component."""
+    cos_psi, sin_psi = np.cos(psi), np.sin(psi)
+    return u * cos_psi - v * sin_psi + w_x, u * sin_psi + v * cos_psi + w_y, r
+
+
+def rk4_stage(y, k, step):
+    """y + step·k, the state at an intermediate RK4 stage (step = h/2 or h)."""
+    return y + step * k
+
+
+def rk4_combine(y, k1, k2, k3, k4, h):
+    """The classical RK4 update y + h/6·(k₁ + 2k₂ + 2k₃ + k₄)."""
+    return y + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+
+
+def tracking_law(u, v, r, u_star, r_star, m_u, m_v, m_r, d_u, d_r, gain, thrust_max, torque_max):
+    """Thrust and torque of the velocity inner loop (see :func:`velocity_tracking_input`), clipped."""
+    tau_u = m_u * gain * (u_star - u) + d_u * u - m_v * v * r
+    tau_r = m_r * gain * (r_star - r) + d_r * r - (m_u - m_v) * u * v
+    return (np.minimum(np.maximum(tau_u, -thrust_max), thrust_max),
+            np.minimum(np.maximum(tau_r, -torque_max), torque_max))
+
+
+def state_is_sound(x, y, psi, u, v, r, speed_limit):
+    """True where a vessel's state is finite and its surge and sway speeds within ``speed_limit`` (m/s);
+    beyond is a numerical blow-up, not physics. For arrays and scalars."""
+    return (np.isfinite(x) & np.isfinite(y) & np.isfinite(psi) & np.isfinite(r)
+            & (np.abs(u) <= speed_limit) & (np.abs(v) <= speed_limit))
+
+
 def body_acceleration(nu: FloatArray, tau: FloatArray, coefficients: FloatArray) -> FloatArray:
     """ν̇ from the dynamics (3), with m_uv = m_u − m_v.
 
@@ -128,22 +179,15 @@ def body_acceleration(nu: FloatArray, tau: FloatArray, coefficients: FloatArray)
         tau: (..., 2) inputs (τ_u in N, τ_r in N·m).
         coefficients: (..., 6) model coefficients, :data:`COEFFICIENT_NAMES`.
     """
-    u, v, r = nu[..., 0], nu[..., 1], nu[..., 2]
     m_u, m_v, m_r, d_u, d_v, d_r = (coefficients[..., k] for k in range(6))
-    u_dot = (tau[..., 0] + m_v * v * r - d_u * u) / m_u
-    v_dot = (-m_u * u * r - d_v * v) / m_v
-    r_dot = (tau[..., 1] + (m_u - m_v) * u * v - d_r * r) / m_r
-    return np.stack([u_dot, v_dot, r_dot], axis=-1)
+    return np.stack(body_rates(nu[..., 0], nu[..., 1], nu[..., 2], tau[..., 0], tau[..., 1],
+                               m_u, m_v, m_r, d_u, d_v, d_r), axis=-1)
 
 
 def earth_rates(eta: FloatArray, nu: FloatArray, current: FloatArray) -> FloatArray:
     """η̇ from the kinematics (2): the through-water velocity rotated to earth plus the current (m/s)."""
-    cos_psi, sin_psi = np.cos(eta[..., 2]), np.sin(eta[..., 2])
-    u, v = nu[..., 0], nu[..., 1]
-    return np.stack(
-        [u * cos_psi - v * sin_psi + current[..., 0], u * sin_psi + v * cos_psi + current[..., 1], nu[..., 2]],
-        axis=-1,
-    )
+    return np.stack(kinematic_rates(eta[..., 2], nu[..., 0], nu[..., 1], nu[..., 2], current[..., 0], current[..., 1]),
+                    axis=-1)
 
 
 CurrentAt = Callable[[FloatArray, float], FloatArray]
@@ -166,13 +210,12 @@ def rk4_substep(
     def rates(eta_s: FloatArray, nu_s: FloatArray, t_s: float | FloatArray) -> tuple[FloatArray, FloatArray]:
         return earth_rates(eta_s, nu_s, current_at(eta_s[..., :2], t_s)), body_acceleration(nu_s, tau, coefficients)
 
+    half = 0.5 * h
     k1_eta, k1_nu = rates(eta, nu, t)
-    k2_eta, k2_nu = rates(eta + 0.5 * h * k1_eta, nu + 0.5 * h * k1_nu, t + 0.5 * h)
-    k3_eta, k3_nu = rates(eta + 0.5 * h * k2_eta, nu + 0.5 * h * k2_nu, t + 0.5 * h)
-    k4_eta, k4_nu = rates(eta + h * k3_eta, nu + h * k3_nu, t + h)
-    eta_next = eta + (h / 6.0) * (k1_eta + 2.0 * k2_eta + 2.0 * k3_eta + k4_eta)
-    nu_next = nu + (h / 6.0) * (k1_nu + 2.0 * k2_nu + 2.0 * k3_nu + k4_nu)
-    return eta_next, nu_next
+    k2_eta, k2_nu = rates(rk4_stage(eta, k1_eta, half), rk4_stage(nu, k1_nu, half), t + half)
+    k3_eta, k3_nu = rates(rk4_stage(eta, k2_eta, half), rk4_stage(nu, k2_nu, half), t + half)
+    k4_eta, k4_nu = rates(rk4_stage(eta, k3_eta, h), rk4_stage(nu, k3_nu, h), t + h)
+    return rk4_combine(eta, k1_eta, k2_eta, k3_eta, k4_eta, h), rk4_combine(nu, k1_nu, k2_nu, k3_nu, k4_nu, h)
 
 
 def velocity_tracking_input(
@@ -191,8 +234,100 @@ def velocity_tracking_input(
         gain: k, 1/s.
         limits: (2,) (thrust_max, torque_max).
     """
-    u, v, r = nu[..., 0], nu[..., 1], nu[..., 2]
     m_u, m_v, m_r, d_u, _, d_r = nominal
-    tau_u = m_u * gain * (setpoint[..., 0] - u) + d_u * u - m_v * v * r
-    tau_r = m_r * gain * (setpoint[..., 1] - r) + d_r * r - (m_u - m_v) * u * v
-    return np.clip(np.stack([tau_u, tau_r], axis=-1), -limits, limits)
+    return np.stack(tracking_law(nu[..., 0], nu[..., 1], nu[..., 2], setpoint[..., 0], setpoint[..., 1],
+                                 m_u, m_v, m_r, d_u, d_r, gain, limits[0], limits[1]), axis=-1)
+
+
+# ---------------------------------------------------------------------------------------------- compiled
+# The same rate functions, compiled; the integrator below lives in this file so that numba's on-disk cache
+# (keyed by the source file of the kernel) is invalidated whenever the physics above changes.
+_body_rates = njit(inline="always")(body_rates)
+_kinematic_rates = njit(inline="always")(kinematic_rates)
+_rk4_stage = njit(inline="always")(rk4_stage)
+_rk4_combine = njit(inline="always")(rk4_combine)
+_tracking_law = njit(inline="always")(tracking_law)
+_state_is_sound = njit(inline="always")(state_is_sound)
+
+
+@njit
+def _integrate_copy(b, eta, nu, coefficients, tau_fixed, setpoint, velocity_mode, nominal, gain, limits, currents, h,
+                    speed_limit, eta_out, nu_out, tau_mean, sound):
+    """Copy ``b`` of :func:`integrate_uniform_kernel`."""
+    half = 0.5 * h
+    substeps = currents.shape[1]
+    m_u0, m_v0, m_r0, d_u0, d_r0 = nominal[0], nominal[1], nominal[2], nominal[3], nominal[5]
+    for i in range(eta.shape[1]):
+        x, y, psi = eta[b, i, 0], eta[b, i, 1], eta[b, i, 2]
+        u, v, r = nu[b, i, 0], nu[b, i, 1], nu[b, i, 2]
+        m_u, m_v, m_r = coefficients[b, i, 0], coefficients[b, i, 1], coefficients[b, i, 2]
+        d_u, d_v, d_r = coefficients[b, i, 3], coefficients[b, i, 4], coefficients[b, i, 5]
+        sum_u = 0.0
+        sum_r = 0.0
+        for s in range(substeps):
+            if velocity_mode:
+                tau_u, tau_r = _tracking_law(u, v, r, setpoint[b, i, 0], setpoint[b, i, 1], m_u0, m_v0, m_r0,
+                                             d_u0, d_r0, gain, limits[0], limits[1])
+            else:
+                tau_u, tau_r = tau_fixed[b, i, 0], tau_fixed[b, i, 1]
+            w1x, w1y = currents[b, s, 0, 0], currents[b, s, 0, 1]
+            w2x, w2y = currents[b, s, 1, 0], currents[b, s, 1, 1]
+            w4x, w4y = currents[b, s, 2, 0], currents[b, s, 2, 1]
+            k1x, k1y, k1p = _kinematic_rates(psi, u, v, r, w1x, w1y)
+            k1u, k1v, k1r = _body_rates(u, v, r, tau_u, tau_r, m_u, m_v, m_r, d_u, d_v, d_r)
+            x2, y2, p2 = _rk4_stage(x, k1x, half), _rk4_stage(y, k1y, half), _rk4_stage(psi, k1p, half)
+            u2, v2, r2 = _rk4_stage(u, k1u, half), _rk4_stage(v, k1v, half), _rk4_stage(r, k1r, half)
+            k2x, k2y, k2p = _kinematic_rates(p2, u2, v2, r2, w2x, w2y)
+            k2u, k2v, k2r = _body_rates(u2, v2, r2, tau_u, tau_r, m_u, m_v, m_r, d_u, d_v, d_r)
+            x3, y3, p3 = _rk4_stage(x, k2x, half), _rk4_stage(y, k2y, half), _rk4_stage(psi, k2p, half)
+            u3, v3, r3 = _rk4_stage(u, k2u, half), _rk4_stage(v, k2v, half), _rk4_stage(r, k2r, half)
+            k3x, k3y, k3p = _kinematic_rates(p3, u3, v3, r3, w2x, w2y)
+            k3u, k3v, k3r = _body_rates(u3, v3, r3, tau_u, tau_r, m_u, m_v, m_r, d_u, d_v, d_r)
+            x4, y4, p4 = _rk4_stage(x, k3x, h), _rk4_stage(y, k3y, h), _rk4_stage(psi, k3p, h)
+            u4, v4, r4 = _rk4_stage(u, k3u, h), _rk4_stage(v, k3v, h), _rk4_stage(r, k3r, h)
+            k4x, k4y, k4p = _kinematic_rates(p4, u4, v4, r4, w4x, w4y)
+            k4u, k4v, k4r = _body_rates(u4, v4, r4, tau_u, tau_r, m_u, m_v, m_r, d_u, d_v, d_r)
+            x = _rk4_combine(x, k1x, k2x, k3x, k4x, h)
+            y = _rk4_combine(y, k1y, k2y, k3y, k4y, h)
+            psi = _rk4_combine(psi, k1p, k2p, k3p, k4p, h)
+            u = _rk4_combine(u, k1u, k2u, k3u, k4u, h)
+            v = _rk4_combine(v, k1v, k2v, k3v, k4v, h)
+            r = _rk4_combine(r, k1r, k2r, k3r, k4r, h)
+            sum_u += tau_u
+            sum_r += tau_r
+        eta_out[b, i, 0], eta_out[b, i, 1], eta_out[b, i, 2] = x, y, psi
+        nu_out[b, i, 0], nu_out[b, i, 1], nu_out[b, i, 2] = u, v, r
+        tau_mean[b, i, 0] = sum_u / substeps
+        tau_mean[b, i, 1] = sum_r / substeps
+        sound[b, i] = _state_is_sound(x, y, psi, u, v, r, speed_limit)
+
+
+@njit
+def integrate_uniform_kernel(eta, nu, coefficients, tau_fixed, setpoint, velocity_mode, nominal, gain, limits,
+                             currents, h, speed_limit, eta_out, nu_out, tau_mean, sound):
+    """``substeps`` RK4 steps of (2)–(3) for (B, n) vessels in a spatially uniform current.
+
+    Args:
+        eta, nu: (B, n, 3) states; coefficients (B, n, 6).
+        tau_fixed: (B, n, 2) inputs held over the control period (thrust mode).
+        setpoint: (B, n, 2) (u*, r*) of the velocity inner loop (velocity mode).
+        velocity_mode: track ``setpoint`` with :func:`tracking_law` at every substep.
+        nominal: (6,) coefficients the inner loop believes in; gain its bandwidth; limits (2,) the bounds.
+        currents: (B, S, 3, 2) w at each substep's start, middle and end (S = substeps).
+        h: the physics step, s.
+        eta_out, nu_out: (B, n, 3) the states after S steps (headings not wrapped).
+        tau_mean: (B, n, 2) the mean input over the control period.
+        sound: (B, n) :func:`state_is_sound` of the final state with ``speed_limit``.
+    """
+    for b in range(eta.shape[0]):
+        _integrate_copy(b, eta, nu, coefficients, tau_fixed, setpoint, velocity_mode, nominal, gain, limits, currents,
+                        h, speed_limit, eta_out, nu_out, tau_mean, sound)
+
+
+@njit(parallel=True)
+def integrate_uniform_parallel(eta, nu, coefficients, tau_fixed, setpoint, velocity_mode, nominal, gain, limits,
+                               currents, h, speed_limit, eta_out, nu_out, tau_mean, sound):
+    """:func:`integrate_uniform_kernel` with the copies spread over the cores."""
+    for b in prange(eta.shape[0]):
+        _integrate_copy(b, eta, nu, coefficients, tau_fixed, setpoint, velocity_mode, nominal, gain, limits, currents,
+                        h, speed_limit, eta_out, nu_out, tau_mean, sound)

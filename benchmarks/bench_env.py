@@ -1,0 +1,207 @@
+"""Throughput of flowcov_env beside its peers, in one run: ``python -m benchmarks`` (``--quick`` for a smoke test).
+
+Measured, each in its own spawned worker (so the memory figure is that run's alone), with the definitions
+and the timing protocol of :mod:`benchmarks.peers` (random actions pre-generated, warm-up, then a timed
+window; resets inside the window count against throughput):
+
+* the single env, ``FlowCoverageEnv`` (default scenario, n = 8, 64²), through
+  :func:`benchmarks.peers.measure_parallel_env`, exactly as MPE2 is measured;
+* the batched env, :class:`flowcov_env.batched.BatchedFlowCoverageEnv`, B = 1, 64, 1024 copies on 32² and
+  64² grids (automatic resets inside the window);
+* the peers: PettingZoo MPE2 ``simple_spread_v4`` (N = 8) and VMAS ``simple_spread`` (8 agents, 1,024
+  envs, CPU), skipped with a note when not installed (``pip install mpe2 vmas``);
+* how the step time grows with the vessels (4, 8, 16, 32 at 64²) and with the grid (32², 64², 128² at
+  n = 8), on the batched env with B = 64 so that Python overhead does not hide the work.
+
+The table prints env-steps/s, agent-steps/s, the ratios to the peers, the mean reset time (a full-batch
+reset for batched envs, as VMAS's), and the peak RSS increase of the worker (imports included).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+from typing import Any
+
+__all__ = ["bench_single", "bench_batched", "main"]
+
+
+def bench_single(seconds: float = 3.0, seed: int = 0, scenario: str = "default", grid_cells: int = 64,
+                 n_vessels: int = 8) -> Any:
+    """The single env through :func:`benchmarks.peers.measure_parallel_env` (MPE2's protocol)."""
+    from benchmarks.peers import measure_parallel_env
+    from flowcov_env import parallel_env
+
+    def make():
+        return parallel_env(scenario=scenario, grid_cells=grid_cells, n_vessels=n_vessels)
+
+    make().reset(seed=seed)  # compile / load the kernels before the clock starts
+    return measure_parallel_env(make, seconds=seconds, seed=seed,
+                                name=f"flowcov single env ({scenario}, n={n_vessels}, {grid_cells}²)")
+
+
+def bench_batched(num_envs: int = 64, grid_cells: int = 32, n_vessels: int = 8, seconds: float = 3.0, seed: int = 0,
+                  scenario: str = "default", warmup_s: float = 0.5, min_steps: int = 3, parallel: bool | None = None,
+                  name: str | None = None) -> Any:
+    """The batched env under uniformly random actions (a pool of 16 pre-generated batch actions)."""
+    import numpy as np
+
+    from benchmarks import peers
+    from benchmarks.peers import BenchResult, _RssProbe
+    from flowcov_env.batched import BatchedFlowCoverageEnv
+
+    probe = _RssProbe()
+    env = BatchedFlowCoverageEnv(num_envs, scenario=scenario, grid_cells=grid_cells, n_vessels=n_vessels,
+                                 parallel=parallel)
+    clock = time.perf_counter
+    t0 = clock()
+    env.reset(seed=seed)
+    reset_times = [clock() - t0]
+    pool = np.random.default_rng(seed).uniform(-1, 1, (16, num_envs, n_vessels, 2)).astype(np.float32)
+    cursor = 0
+
+    def run(until: float, at_least: int) -> int:
+        nonlocal cursor
+        steps = 0
+        while steps < at_least or clock() < until:
+            env.step(pool[cursor])
+            cursor = (cursor + 1) % len(pool)
+            steps += 1
+        return steps
+
+    run(clock() + warmup_s, 1)
+    cpu = peers._CpuProbe() if hasattr(peers, "_CpuProbe") else None
+    start = clock()
+    batch_steps = run(start + seconds, min_steps)
+    elapsed = clock() - start
+    load = cpu.note() if cpu is not None else ""
+    for _ in range(2):
+        t0 = clock()
+        env.reset()
+        reset_times.append(clock() - t0)
+    peak = probe.increase_mb()
+    env_steps = batch_steps * num_envs / elapsed
+    reset_ms = 1000.0 * sum(reset_times[1:]) / len(reset_times[1:])
+    return BenchResult(
+        name=name or f"flowcov batched (B={num_envs}, {scenario}, {grid_cells}²)",
+        env_steps_per_s=env_steps,
+        agent_steps_per_s=env_steps * n_vessels,
+        n_agents=n_vessels,
+        batch=num_envs,
+        reset_ms=reset_ms,
+        peak_rss_mb=peak,
+        note=(f"{batch_steps} batch steps in {elapsed:.2f} s ({1e6 * elapsed / (batch_steps * num_envs):.1f} µs "
+              f"per env-step), parallel={env.parallel}; reset {1000.0 * reset_ms / num_envs:.1f} µs/env "
+              f"amortised; {load}"),
+    )
+
+
+def _run(job: tuple[str, dict[str, Any]], in_process: bool, timeout: float) -> Any:
+    """One measurement, in a spawned worker unless ``in_process``; None when a peer is not installed."""
+    from benchmarks import peers
+
+    func, kwargs = job
+    if in_process:
+        target = getattr(peers, func) if hasattr(peers, func) else globals()[func]
+        return target(**kwargs)
+    name = f"benchmarks.peers:{func}" if hasattr(peers, func) else f"benchmarks.bench_env:{func}"
+    raw = peers.run_in_subprocess(name, kwargs, timeout=timeout)["result"]
+    return None if raw is None else peers.BenchResult(**raw)
+
+
+def _fmt(x: float, digits: int = 0) -> str:
+    return "n/a" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:,.{digits}f}"
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m benchmarks", description=__doc__.split("\n")[0])
+    parser.add_argument("--quick", action="store_true", help="smoke test: short windows, fewer configurations")
+    parser.add_argument("--seconds", type=float, default=None, help="timed window per measurement (default 3, quick 0.5)")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--no-peers", action="store_true", help="skip MPE2 and VMAS")
+    parser.add_argument("--in-process", action="store_true", help="no worker processes (memory figures polluted)")
+    args = parser.parse_args(argv)
+    seconds = args.seconds if args.seconds is not None else (0.5 if args.quick else 3.0)
+    quick = args.quick
+    base = {"seconds": seconds, "seed": args.seed}
+    from benchmarks import peers
+
+    started = time.perf_counter()
+    rows: list[tuple[str, Any]] = []  # (group, result)
+    skipped: dict[str, str] = {}
+
+    def measure(group: str, func: str, **kwargs: Any) -> Any:
+        result = _run((func, {**base, **kwargs}), args.in_process, timeout=600)
+        if result is not None:
+            rows.append((group, result))
+        return result
+
+    single = measure("flowcov", "bench_single")
+    batches = [1, 64] if quick else [1, 64, 1024]
+    batched: dict[tuple[int, int], Any] = {}
+    for grid in (32, 64):
+        for b in batches:
+            batched[(b, grid)] = measure("flowcov", "bench_batched", num_envs=b, grid_cells=grid)
+    mpe = vmas = None
+    if not args.no_peers:
+        mpe = measure("peer", "bench_mpe2_simple_spread", n_agents=8)
+        if mpe is None:
+            skipped["MPE2 simple_spread_v4 (N=8)"] = peers.skipped_reason("mpe2") or "returned None"
+        vmas = measure("peer", "bench_vmas_simple_spread", n_agents=8, num_envs=1024)
+        if vmas is None:
+            skipped["VMAS simple_spread (N=8, 1024 envs)"] = peers.skipped_reason("vmas") or "returned None"
+    scaling: list[tuple[int, int, Any]] = []
+    vessel_counts = [4, 8] if quick else [4, 8, 16, 32]
+    grid_sizes = [32, 64] if quick else [32, 64, 128]
+    for n in vessel_counts:
+        scaling.append((n, 64, _run(("bench_batched", {**base, "num_envs": 64, "grid_cells": 64, "n_vessels": n,
+                                                       "name": f"scaling n={n} 64²"}), args.in_process, 600)))
+    for grid in grid_sizes:
+        if grid == 64:
+            continue
+        scaling.append((8, grid, _run(("bench_batched", {**base, "num_envs": 64, "grid_cells": grid, "n_vessels": 8,
+                                                          "name": f"scaling n=8 {grid}²"}), args.in_process, 600)))
+
+    # ------------------------------------------------------------------ report
+    lines = ["| env | agents | batch | env-steps/s | agent-steps/s | × MPE2 (env-steps) | × VMAS (agent-steps) "
+             "| reset ms | peak RSS MiB |", "|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    for _, r in rows:
+        to_mpe = f"{r.env_steps_per_s / mpe.env_steps_per_s:.1f}" if mpe else "n/a"
+        to_vmas = f"{r.agent_steps_per_s / vmas.agent_steps_per_s:.2f}" if vmas else "n/a"
+        lines.append(f"| {r.name} | {r.n_agents} | {r.batch} | {_fmt(r.env_steps_per_s)} | {_fmt(r.agent_steps_per_s)} "
+                     f"| {to_mpe} | {to_vmas} | {_fmt(r.reset_ms, 2)} | {_fmt(r.peak_rss_mb, 1)} |")
+    for name in skipped:
+        lines.append(f"| {name} | | | skipped | | | | | |")
+    print("\n".join(lines))
+    print("\nScaling (batched env, B = 64, default scenario): step time per env-step against vessels × cells\n")
+    print("| vessels n | grid | n × cells | µs per env-step | ns per vessel·cell |")
+    print("|---:|---:|---:|---:|---:|")
+    for n, grid, r in sorted(scaling, key=lambda item: item[0] * item[1] ** 2):
+        if r is None:
+            continue
+        micro = 1e6 / r.env_steps_per_s
+        print(f"| {n} | {grid}² | {n * grid * grid:,} | {micro:,.1f} | {1e3 * micro / (n * grid * grid):.2f} |")
+    targets = []
+    if mpe and single:
+        targets.append(f"single env / MPE2 = {single.env_steps_per_s / mpe.env_steps_per_s:.1f}× (target ≥ 5×)")
+    if vmas and batched.get((1024, 32)):
+        targets.append(f"batched 1,024 × 8 at 32² / VMAS = {batched[(1024, 32)].agent_steps_per_s / vmas.agent_steps_per_s:.2f}× "
+                       f"agent-steps/s (target ≥ 2×)")
+    print()
+    for line in targets:
+        print(f"- {line}")
+    print("\nNotes:")
+    for _, r in rows:
+        print(f"- **{r.name}**: {r.note}")
+    for name, reason in skipped.items():
+        print(f"- **{name}**: skipped: {reason}")
+    print(f"- peak RSS: a fresh spawned worker's high-water mark minus its bare-interpreter RSS (imports included)"
+          if not args.in_process else "- peak RSS: in-process high-water-mark increase (polluted by earlier runs)")
+    print(f"- whole run: {time.perf_counter() - started:.0f} s")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

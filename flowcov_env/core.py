@@ -1,0 +1,431 @@
+"""The step pipeline of the environment as pure functions over a leading batch axis.
+
+One decision flows one way (STYLE.md, "One step, flowing one way"):
+
+    actions (B, n, 2), validated once
+      → :func:`integrate`      the vessels over one control period (RK4 substeps, current at the vessels)
+      → :func:`advance_current` a stochastic current's state
+      → :func:`partition`      labels, masses, centroids, cell costs and H, computed once
+      → :func:`rewards`        (B, n)
+      → :func:`observe`        (B, n, obs) float32, reusing the partition
+      → :func:`global_state`   (B, 8n + 3) for centralised critics
+
+Both :class:`flowcov_env.env.FlowCoverageEnv` (B = 1) and :class:`flowcov_env.batched.BatchedFlowCoverageEnv`
+call exactly these functions, so the physics, the partition, the reward and the observation exist once.
+The environments hold the state and the random generators; nothing here keeps state between calls
+except :class:`StepModel`'s cache of the current's panels (a pure function of the time).
+
+The compiled kernels (numba) are used where they apply, and the numpy references otherwise
+(``StepModel(use_kernels=False)``, or ``FLOWCOV_NUMBA=0``, or a spatially varying current).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from flowcov_env._numba import HAVE_NUMBA
+from flowcov_env.density import mixture_density, mixture_density_kernel
+from flowcov_env.fastpath import FastPartition, partition_statistics
+from flowcov_env.observation import (
+    ObservationLayout,
+    ObservationScales,
+    build_observations,
+    build_observations_compiled,
+)
+from flowcov_env.partition import CellStatistics, Grid
+from flowcov_env.scenarios import ScenarioConfig
+from flowcov_env.vessel import (
+    integrate_uniform_kernel,
+    integrate_uniform_parallel,
+    rk4_substep,
+    state_is_sound,
+    velocity_tracking_input,
+)
+
+FloatArray = NDArray[np.float64]
+
+__all__ = [
+    "DIVERGENCE_FACTOR",
+    "StepModel",
+    "EpisodeStart",
+    "draw_episode",
+    "integrate",
+    "advance_current",
+    "partition",
+    "rewards",
+    "distance_outside",
+    "observe",
+    "global_state",
+    "observation_scales",
+]
+
+#: |u| or |v| beyond this multiple of the full-thrust speed is a numerical blow-up, not physics.
+DIVERGENCE_FACTOR = 50.0
+
+
+@dataclass(frozen=True)
+class StepModel:
+    """What a scenario's step needs besides the state, derived once from its config.
+
+    Attributes:
+        config: the scenario.
+        use_kernels: run the compiled kernels (default: when numba is available).
+    """
+
+    config: ScenarioConfig
+    use_kernels: bool = HAVE_NUMBA
+    grid: Grid = field(init=False)
+    grid_points: FloatArray = field(init=False)
+    observation_layout: ObservationLayout = field(init=False)
+    action_scale: FloatArray = field(init=False)
+    setpoint_scale: FloatArray = field(init=False)
+    area: float = field(init=False)
+    sigmas: FloatArray = field(init=False)
+    speed_bound: float = field(init=False)
+    speed_limit: float = field(init=False)
+    fast_partition: FastPartition | None = field(init=False)
+    cache: dict = field(init=False, repr=False, compare=False)
+    region_low: FloatArray = field(init=False, repr=False)
+    region_high: FloatArray = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        config = self.config
+        use = bool(self.use_kernels and HAVE_NUMBA)
+        set_ = object.__setattr__
+        set_(self, "use_kernels", use)
+        grid = Grid(config.region, config.grid_cells, config.grid_cells)
+        set_(self, "grid", grid)
+        points = grid.points
+        points.setflags(write=False)
+        set_(self, "grid_points", points)
+        set_(self, "observation_layout", ObservationLayout(config.n_vessels, tuple(config.observation_extras)))
+        set_(self, "action_scale", np.array([config.vessel.thrust_max, config.vessel.torque_max]))
+        set_(self, "setpoint_scale", np.array([config.speed_setpoint_max, config.yaw_rate_setpoint_max]))
+        x_min, x_max, y_min, y_max = config.region
+        set_(self, "area", (x_max - x_min) * (y_max - y_min))
+        set_(self, "region_low", np.array([x_min, y_min]))
+        set_(self, "region_high", np.array([x_max, y_max]))
+        set_(self, "sigmas", config.density.sigmas(config.region))
+        set_(self, "speed_limit", DIVERGENCE_FACTOR * config.vessel.max_surge_speed * (1 + config.parameter_spread))
+        # the peak current over any trip that starts within an episode (trips are shorter than an episode)
+        set_(self, "speed_bound", float(config.current.max_speed(2.0 * config.episode_duration)))
+        fast = None
+        if use and (config.metric.kind == "euclidean" or config.current.is_uniform):
+            fast = FastPartition(grid, config.n_vessels, config.metric, config.current, self.speed_bound)
+        set_(self, "fast_partition", fast)
+        set_(self, "cache", {})  # values that are pure functions of the time (stateless currents)
+
+    @property
+    def n_vessels(self) -> int:
+        return self.config.n_vessels
+
+    def prefetch(self) -> None:
+        """Fill the time caches (currents at the RK4 stages, w(t), the partition's panels) for every
+        decision time of an episode at once, for a stateless current; a no-op after the first call."""
+        config = self.config
+        if self.cache.get("prefetched") or not self.use_kernels or not config.current.is_uniform:
+            return
+        self.cache["prefetched"] = True
+        state = config.current.initial_state(np.random.default_rng(0))
+        if state.shape[-1] != 0:
+            return
+        times, t = [], 0.0
+        for _ in range(config.max_cycles + 1):  # the clock of an episode, added up as the envs add it
+            times.append(t)
+            t += config.control_period
+        times = np.array(times)
+        h = config.control_period / config.physics_substeps
+        none = np.zeros((times.size, 0))
+        stages = _stage_currents_now(config.current, none, times, h, config.physics_substeps)
+        w = np.asarray(config.current.uniform_velocity(none, times)).reshape(-1, 2)
+        for k, value in enumerate(times.tolist()):
+            self.cache[("stages", value)] = np.ascontiguousarray(stages[k:k + 1])
+            self.cache[("w", value)] = np.ascontiguousarray(w[k:k + 1])
+        if self.fast_partition is not None:
+            self.fast_partition.prefetch(times)
+
+
+@dataclass
+class EpisodeStart:
+    """One copy's draws at reset (no batch axis), in the order the generator produces them."""
+
+    eta: FloatArray  # (n, 3)
+    coefficients: FloatArray  # (n, 6)
+    kernel_centres: FloatArray  # (m, 2)
+    kernel_weights: FloatArray  # (m,)
+    density_grid: FloatArray  # (C,)
+    current_state: FloatArray  # (k,)
+    cost_reference: float  # H_ref
+    density_peak: float  # max φ on the grid
+
+
+def draw_episode(model: StepModel, rng: np.random.Generator) -> EpisodeStart:
+    """Starting state of one episode from ``rng``: positions, headings, coefficients, density, current.
+
+    Vessels at rest at uniform positions in Q with uniform headings; each coefficient scaled by
+    U(1 − s, 1 + s) when the scenario has a parameter spread s; the density and the current's state as
+    their configs draw them. H_ref = M_Q·|Q|/n.
+    """
+    config, n = model.config, model.config.n_vessels
+    x_min, x_max, y_min, y_max = config.region
+    positions = rng.uniform([x_min, y_min], [x_max, y_max], size=(n, 2))
+    headings = rng.uniform(-math.pi, math.pi, size=(n, 1))
+    spread = config.parameter_spread
+    if spread > 0:
+        coefficients = config.vessel.coefficients * rng.uniform(1 - spread, 1 + spread, size=(n, 6))
+    else:
+        coefficients = np.broadcast_to(config.vessel.coefficients, (n, 6)).copy()
+    centres, weights = config.density.sample(config.region, rng)
+    density_grid = mixture_density(model.grid_points, centres, model.sigmas, weights)
+    current_state = config.current.initial_state(rng)
+    return EpisodeStart(
+        eta=np.concatenate([positions, headings], axis=-1),
+        coefficients=coefficients,
+        kernel_centres=centres,
+        kernel_weights=weights,
+        density_grid=density_grid,
+        current_state=current_state,
+        cost_reference=float(density_grid.sum() * model.grid.cell_area * model.area / n),
+        density_peak=float(density_grid.max()),
+    )
+
+
+def integrate(
+    model: StepModel,
+    eta: FloatArray,
+    nu: FloatArray,
+    coefficients: FloatArray,
+    action: FloatArray,
+    current_state: FloatArray,
+    t: FloatArray,
+    parallel: bool = False,
+) -> tuple[FloatArray, FloatArray, FloatArray, NDArray[np.bool_]]:
+    """The vessels one control period later: new η (headings wrapped to [−π, π)), ν, the mean input
+    (N, N·m) over the period, and the vessels whose state diverged (B, n), which the caller must refuse.
+
+    Args:
+        eta, nu: (B, n, 3); coefficients (B, n, 6); action (B, n, 2) in [−1, 1]; current_state (B, k);
+            t (B,) s.
+    """
+    config = model.config
+    h = config.control_period / config.physics_substeps
+    current = config.current
+    if config.action_mode == "thrust":
+        tau = action * model.action_scale
+        setpoint = tau
+    else:
+        setpoint = model.setpoint_scale * np.where(action[..., :1] < 0, [0.25, 1.0], 1.0) * action
+        tau = setpoint
+    if model.use_kernels and current.is_uniform:
+        eta_out, nu_out, tau_mean = np.empty_like(eta), np.empty_like(nu), np.empty(action.shape)
+        sound = np.empty(action.shape[:-1], dtype=np.bool_)
+        run = integrate_uniform_parallel if parallel and eta.shape[0] > 1 else integrate_uniform_kernel
+        run(eta, nu, coefficients, tau, setpoint, config.action_mode == "velocity",
+            config.vessel.coefficients, float(config.tracking_gain), model.action_scale,
+            _stage_currents(model, current_state, t, h, config.physics_substeps), h,
+            model.speed_limit, eta_out, nu_out, tau_mean, sound)
+    else:
+        eta_out, nu_out, tau_mean = _integrate_numpy(model, eta, nu, coefficients, tau, setpoint, current_state, t, h)
+        sound = state_is_sound(*np.moveaxis(eta_out, -1, 0), *np.moveaxis(nu_out, -1, 0), model.speed_limit)
+    bad = ~sound
+    np.mod(eta_out[..., 2] + math.pi, 2 * math.pi, out=eta_out[..., 2])
+    eta_out[..., 2] -= math.pi
+    return eta_out, nu_out, tau_mean, bad
+
+
+def _stage_currents(model, current_state, t, h, substeps) -> FloatArray:
+    """w at the start, middle and end of every substep, (B, S, 3, 2), at the times RK4 evaluates it."""
+    current = model.config.current
+    return _by_time(model, "stages", current_state, t,
+                    lambda state, times: _stage_currents_now(current, state, times, h, substeps))
+
+
+def _by_time(model: StepModel, name: str, current_state: FloatArray, t: FloatArray, compute) -> FloatArray:
+    """``compute(state, t)`` with a leading batch axis, cached by time for a stateless current (copies in
+    lockstep share one entry)."""
+    if current_state.shape[-1] != 0 or not (t.shape[0] == 1 or t.min() == t.max()):
+        return compute(current_state, t)
+    key = (name, float(t[0]))
+    value = model.cache.get(key)
+    if value is None:
+        value = _remember(model.cache, key, np.ascontiguousarray(compute(current_state[:1], t[:1])))
+    return value if t.shape[0] == 1 else np.broadcast_to(value, (t.shape[0],) + value.shape[1:])
+
+
+def _stage_currents_now(current, current_state, t, h, substeps) -> FloatArray:
+    starts = t[None, :] + (np.arange(substeps) * h)[:, None]  # (S, B): t + s·h, as the reference adds it
+    times = np.stack([starts, starts + 0.5 * h, starts + h], axis=1)  # (S, 3, B)
+    w = np.asarray(current.uniform_velocity(current_state, times))
+    w = np.broadcast_to(w, (substeps, 3) + current_state.shape[:-1] + (2,))
+    return np.ascontiguousarray(np.moveaxis(w, 2, 0))
+
+
+def _integrate_numpy(model, eta, nu, coefficients, tau, setpoint, current_state, t, h):
+    """The numpy reference integrator (any current, spatially varying included)."""
+    config = model.config
+    current = config.current
+
+    def current_at(points: FloatArray, time: FloatArray) -> FloatArray:
+        return current.velocity(current_state, points, time)
+
+    tau_sum = np.zeros_like(tau)
+    with np.errstate(over="ignore", invalid="ignore"):  # a blow-up is detected and reported by the caller
+        for substep in range(config.physics_substeps):
+            if config.action_mode == "velocity":
+                tau = velocity_tracking_input(nu, setpoint, config.vessel.coefficients, config.tracking_gain,
+                                              model.action_scale)
+            eta, nu = rk4_substep(eta, nu, tau, coefficients, current_at, t + substep * h, h)
+            tau_sum = tau_sum + tau
+    return eta, nu, tau_sum / config.physics_substeps
+
+
+def advance_current(model: StepModel, current_state: FloatArray, t: FloatArray,
+                    rngs: list[np.random.Generator]) -> FloatArray:
+    """The current's state one control period later, copy b drawing from ``rngs[b]``."""
+    if current_state.shape[-1] == 0:
+        return current_state  # deterministic currents carry no state and draw nothing
+    current, dt = model.config.current, model.config.control_period
+    return np.stack([current.advance(current_state[b], float(t[b]), dt, rngs[b]) for b in range(len(rngs))])
+
+
+def partition(model: StepModel, positions: FloatArray, density_grid: FloatArray, current_state: FloatArray,
+              t: FloatArray, parallel: bool = False) -> CellStatistics:
+    """Labels, masses, centroids, cell costs of B copies (positions (B, n, 2) m, density (B, C), t (B,))."""
+    if model.fast_partition is not None:
+        return model.fast_partition(positions, density_grid, current_state, t, parallel=parallel)
+    config = model.config
+    return partition_statistics(model.grid, positions, density_grid, config.metric, config.current, current_state, t,
+                                use_kernel=False)
+
+
+def distance_outside(model: StepModel, positions: FloatArray) -> FloatArray:
+    """Distance of each vessel outside Q (0 inside), m, the shape of ``positions[..., 0]``."""
+    low, high = model.region_low, model.region_high
+    excess = np.maximum(np.maximum(low - positions, positions - high), 0.0)
+    return np.hypot(excess[..., 0], excess[..., 1])
+
+
+def rewards(model: StepModel, cost: FloatArray, previous_cost: FloatArray, cell_costs: FloatArray,
+            positions: FloatArray, cost_reference: FloatArray) -> FloatArray:
+    """Per-vessel rewards (B, n) of the scenario's reward mode (env docstring, Rewards).
+
+    Args:
+        cost, previous_cost: (B,) H now and one decision ago; cell_costs (B, n); positions (B, n, 2);
+            cost_reference: (B,) H_ref.
+    """
+    config, n = model.config, model.config.n_vessels
+    href = cost_reference[:, None]
+    if config.reward == "team":
+        values = np.broadcast_to(-cost[:, None] / href, cell_costs.shape)
+    elif config.reward == "improvement":
+        values = np.broadcast_to((previous_cost[:, None] - cost[:, None]) / href, cell_costs.shape)
+    else:
+        values = -n * cell_costs / href
+    return values - config.boundary_penalty * distance_outside(model, positions) / math.sqrt(model.area / n)
+
+
+def observation_scales(model: StepModel, density_peak: float | FloatArray) -> ObservationScales:
+    """The observation's divisors (:mod:`flowcov_env.observation`); ``density_peak`` per copy or one."""
+    config = model.config
+    x_min, x_max, y_min, y_max = config.region
+    half = (0.5 * (x_max - x_min), 0.5 * (y_max - y_min))
+    return ObservationScales(
+        centre_m=(0.5 * (x_min + x_max), 0.5 * (y_min + y_max)),
+        half_extent_m=half,
+        relative_m=max(half),
+        speed_mps=config.vessel.max_surge_speed,
+        yaw_rate_radps=config.vessel.max_yaw_rate,
+        current_mps=config.metric.speed,
+        density_peak=density_peak,
+        episode_cycles=config.max_cycles,
+    )
+
+
+def measured_density(model: StepModel, positions: FloatArray, centres: FloatArray, weights: FloatArray) -> FloatArray:
+    """φ at each vessel (B, n) for per-copy kernels centres (B, m, 2) and weights (B, m)."""
+    if model.use_kernels:
+        out = np.empty(positions.shape[:-1])
+        mixture_density_kernel(positions, centres, model.sigmas, weights, out)
+        return out
+    return mixture_density(positions, centres, model.sigmas, weights)
+
+
+def observe(
+    model: StepModel,
+    scales: ObservationScales,
+    eta: FloatArray,
+    nu: FloatArray,
+    current_state: FloatArray,
+    t: FloatArray,
+    centres: FloatArray,
+    weights: FloatArray,
+    cycle: FloatArray,
+    centroids: FloatArray | None,
+) -> NDArray[np.float32]:
+    """Observations (B, n, obs) float32 (layout: :class:`~flowcov_env.observation.ObservationLayout`).
+
+    ``scales.density_peak`` is one value per copy ((B,)) or shared.
+    """
+    positions = eta[..., :2]
+    phi = measured_density(model, positions, centres, weights)
+    current = model.config.current
+    if model.use_kernels:
+        w = current_now(model, current_state, t) if current.is_uniform else current.velocity(current_state, positions, t)
+        return build_observations_compiled(model.observation_layout, scales, eta, nu, w, phi, cycle, centroids)
+    w = current.velocity(current_state, positions, t)
+    return build_observations(model.observation_layout, scales, eta, nu, w, phi, cycle, centroids)
+
+
+def current_now(model: StepModel, current_state: FloatArray, t: FloatArray) -> FloatArray:
+    """w(t) of a uniform current for every copy, (B, 2) m/s (cached by time for a stateless current)."""
+    current = model.config.current
+    return _by_time(model, "w", current_state, t,
+                    lambda state, times: np.asarray(current.uniform_velocity(state, times)).reshape(-1, 2))
+
+
+def _remember(cache: dict, key: Any, value: Any) -> Any:
+    if len(cache) >= 16384:
+        cache.clear()
+    cache[key] = value
+    return value
+
+
+def global_state(
+    model: StepModel,
+    scales: ObservationScales,
+    eta: FloatArray,
+    nu: FloatArray,
+    current_state: FloatArray,
+    t: FloatArray,
+    centres: FloatArray,
+    weights: FloatArray,
+    cycle: FloatArray,
+) -> NDArray[np.float32]:
+    """Global state (B, 8n + 3) float32: per vessel its normalised position (2), heading (cos ψ, sin ψ),
+    body velocities (3) and measured density, then the current / U and the time fraction."""
+    batch = eta.shape[0]
+    positions = (eta[..., :2] - np.asarray(scales.centre_m)) / np.asarray(scales.half_extent_m)
+    heading = np.stack([np.cos(eta[..., 2]), np.sin(eta[..., 2])], axis=-1)
+    body = nu / np.array([scales.speed_mps, scales.speed_mps, scales.yaw_rate_radps])
+    phi = measured_density(model, eta[..., :2], centres, weights)
+    peak = np.asarray(scales.density_peak, dtype=np.float64).reshape(-1, 1)
+    w = np.asarray(model.config.current.uniform_velocity(current_state, t)).reshape(batch, 2) / scales.current_mps
+    per_vessel = np.concatenate([positions, heading, body, (phi / peak)[..., None]], axis=-1).reshape(batch, -1)
+    fraction = (np.asarray(cycle, dtype=np.float64) / model.config.max_cycles).reshape(batch, 1)
+    return np.concatenate([per_vessel, w, fraction], axis=-1).astype(np.float32)
+
+
+def unbatched(stats: CellStatistics, index: int = 0) -> CellStatistics:
+    """Copy ``index`` of batched statistics (views)."""
+    return CellStatistics(labels=stats.labels[index], masses=stats.masses[index], centroids=stats.centroids[index],
+                          cell_costs=stats.cell_costs[index], unreachable_mass=stats.unreachable_mass[index])
+
+
+def as_batch(value: Any) -> Any:
+    """``value`` with a leading batch axis of 1 (a view)."""
+    return np.asarray(value)[None]
