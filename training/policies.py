@@ -1,0 +1,140 @@
+"""A trained SB3 model behind the shared policy interface of :mod:`baselines.policy`.
+
+>>> policy = SB3Policy.load("logs/ppo/default_1")                      # doctest: +SKIP
+>>> env = policy.make_env("default")   # the scenario, with the action interface the policy was trained on
+>>> observations, _ = env.reset(seed=0); policy.reset(seed=0)
+>>> actions = policy.act(observations)  # one deterministic predict call for all vessels
+
+The policy is decentralised by construction: one network shared by all vessels maps each vessel's own
+observation row to its action; the rows are only stacked so that a single ``predict`` serves the fleet.
+A run trained with ``action_mode="velocity"`` (or an observation extra) must be run in an env with the same
+interface: :attr:`SB3Policy.env_overrides` holds those keys, :meth:`SB3Policy.make_env` applies them, and
+:meth:`SB3Policy.check_env` refuses an env that differs.
+"""
+
+from __future__ import annotations
+
+import pickle
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+from stable_baselines3.common.base_class import BaseAlgorithm
+
+from baselines.policy import Actions, Observations
+from flowcov_env import parallel_env
+
+__all__ = ["SB3Policy", "INTERFACE_KEYS"]
+
+#: ScenarioConfig keys that change what an action or an observation means; a policy must be run with its own.
+INTERFACE_KEYS = ("action_mode", "speed_setpoint_max", "yaw_rate_setpoint_max", "tracking_gain",
+                  "observation_extras", "n_vessels")
+
+_INFORMATION = "own state, current and density measured at the vessel, neighbours' positions (the env observation)"
+
+
+class SB3Policy:
+    """A trained model as a :class:`baselines.policy.Policy`.
+
+    Args:
+        model: the SB3 algorithm (its ``predict`` is called with ``deterministic``).
+        name: the row label in tables and plots.
+        env_config: the training env's resolved ``ScenarioConfig`` as plain data (``config.yml["env_config"]``).
+        obs_normalizer: a ``VecNormalize`` whose observation statistics are applied (if it normalises them).
+        deterministic: use the mean action (default) instead of sampling.
+        action_transform: the training's map network output → env action (``training.envs.ACTION_TRANSFORMS``).
+    """
+
+    def __init__(self, model: BaseAlgorithm, name: str = "ppo", env_config: dict[str, Any] | None = None,
+                 obs_normalizer: Any = None, deterministic: bool = True, action_transform: str | None = None) -> None:
+        from training.envs import ACTION_TRANSFORMS
+
+        self.model = model
+        self.action_transform = action_transform or "none"
+        if self.action_transform not in ACTION_TRANSFORMS:
+            raise ValueError(f"unknown action_transform {action_transform!r}; known: {sorted(ACTION_TRANSFORMS)}")
+        self._transform = ACTION_TRANSFORMS[self.action_transform]
+        self.name = name
+        self.env_config = dict(env_config or {})
+        self.obs_normalizer = obs_normalizer if getattr(obs_normalizer, "norm_obs", False) else None
+        self.deterministic = deterministic
+        extras = self.env_config.get("observation_extras") or []
+        self.information = _INFORMATION + (f" + {', '.join(extras)} (privileged)" if extras else "")
+        self.run_dir: Path | None = None
+
+    @classmethod
+    def load(cls, run_dir: str | Path, which: str = "final", name: str | None = None, deterministic: bool = True) -> SB3Policy:
+        """The policy of a run folder written by ``training.train``.
+
+        Args:
+            run_dir: ``logs/<algo>/<scenario>_<n>``.
+            which: ``"final"`` (``model.zip``) or ``"best"`` (``best_model.zip``, the EvalCallback's pick).
+            name: the label (default ``"<algo> <folder name>"``).
+
+        Raises:
+            FileNotFoundError: the run folder lacks ``config.yml`` or the requested model.
+        """
+        from training.train import ALGOS
+
+        run_dir = Path(run_dir)
+        with open(run_dir / "config.yml", encoding="utf-8") as stream:
+            config = yaml.safe_load(stream)
+        files = {"final": "model.zip", "best": "best_model.zip"}
+        if which not in files:
+            raise ValueError(f"which must be 'final' or 'best', got {which!r}")
+        path = run_dir / files[which]
+        if not path.exists():
+            raise FileNotFoundError(f"{path} not found (has the run finished?)")
+        model = ALGOS[config["algo"]].load(str(path), device="cpu")
+        normalizer = None
+        if (run_dir / "vecnormalize.pkl").exists():
+            with open(run_dir / "vecnormalize.pkl", "rb") as stream:
+                normalizer = pickle.load(stream)
+        policy = cls(model, name or f"{config['algo']} {run_dir.name}", config.get("env_config"), normalizer, deterministic,
+                     (config.get("hyperparams") or {}).get("action_transform"))
+        policy.run_dir = run_dir
+        return policy
+
+    # ------------------------------------------------------------------ interface
+    @property
+    def env_overrides(self) -> dict[str, Any]:
+        """The training env's values of :data:`INTERFACE_KEYS` (to apply to an evaluation scenario)."""
+        out = {key: self.env_config[key] for key in INTERFACE_KEYS if key in self.env_config}
+        if "observation_extras" in out:
+            out["observation_extras"] = tuple(out["observation_extras"])
+        return out
+
+    def make_env(self, scenario: str = "default", **kwargs: Any):
+        """``parallel_env(scenario, **kwargs)`` with this policy's :attr:`env_overrides` on top."""
+        return parallel_env(scenario=scenario, **{**kwargs, **self.env_overrides})
+
+    def check_env(self, env: Any) -> None:
+        """Raise ``ValueError`` if ``env`` does not have the interface this policy was trained on."""
+        config = env.unwrapped.config if hasattr(env, "unwrapped") else env.config
+        for key, value in self.env_overrides.items():
+            actual = getattr(config, key)
+            if (tuple(actual) if isinstance(actual, (list, tuple)) else actual) != value:
+                raise ValueError(f"{self.name}: trained with {key}={value!r}, the env has {key}={actual!r}; "
+                                 f"build the env with SB3Policy.make_env(...)")
+        expected = self.model.observation_space.shape
+        actual_shape = env.observation_space(env.possible_agents[0]).shape
+        if tuple(actual_shape) != tuple(expected):
+            raise ValueError(f"{self.name}: observation shape {actual_shape} but the model expects {expected}")
+
+    def reset(self, seed: int | None = None) -> None:
+        """Nothing to reset (a memoryless, deterministic policy); seeds SB3's sampling when not deterministic."""
+        if seed is not None and not self.deterministic:
+            self.model.set_random_seed(seed)
+
+    def act(self, observations: Observations) -> Actions:
+        """Every agent's action from its own observation, in one batched ``predict``."""
+        agents = list(observations)
+        if not agents:
+            return {}
+        batch = np.stack([np.asarray(observations[a], dtype=np.float32) for a in agents])
+        if self.obs_normalizer is not None:
+            batch = self.obs_normalizer.normalize_obs(batch)
+        actions, _ = self.model.predict(batch, deterministic=self.deterministic)
+        actions = self._transform(np.clip(np.asarray(actions, dtype=np.float32), -1.0, 1.0))
+        return {agent: actions[i] for i, agent in enumerate(agents)}
