@@ -1,4 +1,10 @@
-"""Baseline policies for flowcov_env: the paper's adaptive coverage controller, Lloyd-type and trivial ones."""
+"""Baseline policies for flowcov_env: the paper's adaptive coverage controller, Lloyd-type and trivial ones.
+
+* :mod:`baselines.policy`: the shared interface (``reset(seed)``, ``act(observations)``), drift and random.
+* :mod:`baselines.adaptive_coverage`: the paper's controller (Zuo et al. 2016 §4) and its presets.
+* :mod:`baselines.lloyd`: clairvoyant and estimated Lloyd policies, ``best_cvt`` (the static H_CVT).
+* :mod:`baselines.evaluate`: the evaluation, ``python -m baselines.evaluate``; :mod:`baselines.stress`.
+"""
 
 from baselines.policy import Actions, Observations, Policy, RandomPolicy, ZeroThrustPolicy
 

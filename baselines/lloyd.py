@@ -1,0 +1,217 @@
+r"""Lloyd baselines: two Lloyd-type policies through the vessel dynamics, and the static optimum H_CVT.
+
+* :class:`ClairvoyantLloydPolicy` knows the true density and the true partition (privileged: it reads the
+  env's own partition, with the true metric) and steers every vessel to its true cell centroid.
+* :class:`EstimatedLloydPolicy` steers to the centroid of the vessel's own estimated cell (the paper's
+  estimate and local cell, :class:`baselines.adaptive_coverage.EstimatedCentroids`).
+
+Both use the paper's controller's guidance and low-level control (:class:`CoverageController`, the same
+code) with the vessel's *known* nominal parameters (Θ̂ fixed, no adaptation) and k₃ = 0 (pure Lloyd: the
+target is the centroid, nothing else).
+
+:func:`best_cvt` is the static reference: Lloyd's iteration p ← C(p) on the grid with many random restarts
+(vectorised over a leading batch axis with the project's :func:`flowcov_env.metric.travel_cost` and
+:func:`flowcov_env.partition.cell_statistics`), the best centroidal configuration found and its cost
+H_CVT for the given density and metric, no dynamics. For the warped metric the centroid of a warped cell
+is the paper's heuristic target, not a stationary point of H (MODEL, last erratum); :func:`refine_cost`
+descends H itself from a configuration (the generalised Lloyd step p_i ← p_i − ∇_{p_i}H / 2M_i, which is
+Lloyd's step in the Euclidean case) so the two can be compared.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from baselines.adaptive_coverage import (
+    AdaptiveCoverageConfig,
+    CoverageController,
+    EstimatedCentroids,
+    TrueCentroids,
+    known_parameter_config,
+    preset_for,
+)
+from flowcov_env.currents import CurrentField
+from flowcov_env.metric import MetricConfig, travel_cost
+from flowcov_env.partition import Grid, cell_statistics
+
+FloatArray = NDArray[np.float64]
+
+__all__ = ["ClairvoyantLloydPolicy", "EstimatedLloydPolicy", "CVTResult", "best_cvt", "refine_cost", "lloyd_step"]
+
+
+def _lloyd_config(env: Any, config: AdaptiveCoverageConfig | None) -> AdaptiveCoverageConfig:
+    config = preset_for(env.config) if config is None else config
+    return known_parameter_config(config.replace(guidance={"k3": 0.0}), env)
+
+
+class ClairvoyantLloydPolicy(CoverageController):
+    """Every vessel to its true cell centroid (true φ, true metric), known vessel parameters."""
+
+    def __init__(self, env: Any, config: AdaptiveCoverageConfig | None = None) -> None:
+        super().__init__(env, _lloyd_config(env, config), TrueCentroids(), name="lloyd_clairvoyant",
+                         information="true density and true partition centroids (privileged, from the env); own "
+                                     "state, measured current (obs); vessel parameters known")
+
+
+class EstimatedLloydPolicy(CoverageController):
+    """Every vessel to the centroid of its own estimated cell (online estimate), known vessel parameters."""
+
+    def __init__(self, env: Any, config: AdaptiveCoverageConfig | None = None) -> None:
+        config = _lloyd_config(env, config)
+        information = ("own state, measured current and density, others' relative positions (obs); kernel basis K, "
+                       "Q, U, Δ; vessel parameters known")
+        if config.estimator.zeta > 0:
+            information += "; neighbours' estimates â_j shared (consensus ζ)"
+        super().__init__(env, config, EstimatedCentroids(config.estimator), name="lloyd_estimate",
+                         information=information)
+
+
+@dataclass(frozen=True)
+class CVTResult:
+    """The best configuration of :func:`best_cvt`.
+
+    Attributes:
+        positions: (n, 2) the best configuration found, m.
+        cost: its H (= H_CVT), m² · mass.
+        restart_costs: (R,) H of every restart's CVT (its fixed point, or last iterate).
+        iterations: Lloyd iterations run.
+        converged: fraction of restarts whose largest step fell below the tolerance.
+    """
+
+    positions: FloatArray
+    cost: float
+    restart_costs: FloatArray
+    iterations: int
+    converged: float
+
+
+def _costs(positions: FloatArray, points: FloatArray, metric: MetricConfig, current: CurrentField,
+           current_state: FloatArray, t: float) -> FloatArray:
+    return travel_cost(positions, points, metric, current, current_state, t)
+
+
+def lloyd_step(
+    positions: FloatArray,
+    density: FloatArray,
+    grid: Grid,
+    metric: MetricConfig,
+    current: CurrentField,
+    current_state: FloatArray,
+    t: float,
+    points: FloatArray | None = None,
+) -> tuple[FloatArray, FloatArray]:
+    """One Lloyd step on a batch (*batch, n, 2): the centroids of the cells, and H before the step (*batch,)."""
+    points = grid.points if points is None else points
+    stats = cell_statistics(_costs(positions, points, metric, current, current_state, t), density, points,
+                            grid.cell_area, positions)
+    return stats.centroids, stats.total_cost
+
+
+def best_cvt(
+    density: FloatArray,
+    grid: Grid,
+    n_vessels: int,
+    metric: MetricConfig,
+    current: CurrentField,
+    current_state: FloatArray,
+    t: float = 0.0,
+    restarts: int = 64,
+    iterations: int = 150,
+    tolerance: float = 0.01,
+    seed: int = 0,
+    initial: FloatArray | None = None,
+    batch_size: int = 32,
+) -> CVTResult:
+    """Lloyd's iteration with ``restarts`` random starts; the best centroidal configuration and H_CVT.
+
+    Args:
+        density: (C,) the true φ on ``grid``.
+        grid: the quadrature grid (the env's).
+        n_vessels: n.
+        metric, current, current_state, t: the travel cost (as the env's at time ``t``).
+        restarts: random starts, uniform in Q (seeded by ``seed``).
+        iterations: Lloyd steps per start at most.
+        tolerance: stop a batch when no generator moves more than this fraction of a grid spacing.
+        initial: (k, n, 2) configurations to start from as well (warm starts), m.
+        batch_size: starts iterated together (memory ∝ batch_size · n · C).
+
+    A restart's result is its fixed point (the first iterate whose largest step is below the tolerance:
+    a CVT on the grid), or its last iterate if it has not converged within ``iterations``; the result is
+    the best of these. (For the warped metric Lloyd's map need not decrease H, and a non-centroidal warm
+    start can have a lower H than the CVT it leads to; it does not count.)
+    """
+    rng = np.random.default_rng(seed)
+    x_min, x_max, y_min, y_max = grid.region
+    starts = rng.uniform([x_min, y_min], [x_max, y_max], size=(restarts, n_vessels, 2))
+    if initial is not None:
+        starts = np.concatenate([np.asarray(initial, dtype=np.float64).reshape(-1, n_vessels, 2), starts])
+    points = grid.points
+    spacing = min((x_max - x_min) / grid.cells_x, (y_max - y_min) / grid.cells_y)
+    best_costs = np.full(starts.shape[0], np.inf)
+    best_positions = starts.copy()
+    converged = np.zeros(starts.shape[0], dtype=bool)
+    used = 0
+    for begin in range(0, starts.shape[0], batch_size):
+        positions = starts[begin:begin + batch_size].copy()
+        rows = slice(begin, begin + positions.shape[0])
+        for iteration in range(iterations + 1):
+            centroids, cost = lloyd_step(positions, density, grid, metric, current, current_state, t, points)
+            step = np.max(np.linalg.norm(centroids - positions, axis=-1), axis=-1)
+            moving = ~converged[rows]  # a restart keeps its fixed point once it has converged
+            best_costs[rows] = np.where(moving, cost, best_costs[rows])
+            best_positions[rows] = np.where(moving[:, None, None], positions, best_positions[rows])
+            converged[rows] |= step < tolerance * spacing
+            used = max(used, iteration)
+            if np.all(converged[rows]) or iteration == iterations:
+                break
+            positions = np.where(converged[rows][:, None, None], positions, centroids)
+    index = int(np.argmin(best_costs))
+    return CVTResult(positions=best_positions[index], cost=float(best_costs[index]), restart_costs=best_costs,
+                     iterations=used, converged=float(converged.mean()))
+
+
+def refine_cost(
+    positions: FloatArray,
+    density: FloatArray,
+    grid: Grid,
+    metric: MetricConfig,
+    current: CurrentField,
+    current_state: FloatArray,
+    t: float = 0.0,
+    iterations: int = 60,
+) -> tuple[FloatArray, float]:
+    """Descend H itself from ``positions`` (n, 2): p_i ← p_i − ∇_{p_i}H / 2M_i, keeping the best iterate.
+
+    ∇_{p_i}H = ∫_{W_i} ∂f(p_i, q)/∂p_i φ dq (the boundary terms cancel), by central differences of the
+    cell's cost with the labels held, step a quarter grid spacing. In the Euclidean case the step is
+    exactly Lloyd's. Returns the best positions and their H.
+    """
+    points = grid.points
+    x_min, x_max, y_min, y_max = grid.region
+    h = 0.25 * min((x_max - x_min) / grid.cells_x, (y_max - y_min) / grid.cells_y)
+    n = positions.shape[0]
+    shifts = np.array([[h, 0.0], [-h, 0.0], [0.0, h], [0.0, -h]])
+    current_positions = np.asarray(positions, dtype=np.float64).copy()
+    best, best_cost = current_positions.copy(), np.inf
+    for _ in range(iterations):
+        stats = cell_statistics(_costs(current_positions, points, metric, current, current_state, t), density, points,
+                                grid.cell_area, current_positions)
+        cost = float(stats.total_cost)
+        if cost < best_cost - 1e-12 * abs(cost):
+            best, best_cost = current_positions.copy(), cost
+        elif cost > best_cost:
+            break
+        shifted = (current_positions[:, None, :] + shifts[None]).reshape(-1, 2)
+        f = _costs(shifted, points, metric, current, current_state, t).reshape(n, 4, -1)
+        own = stats.labels[None, :] == np.arange(n)[:, None]  # (n, C)
+        weight = np.where(own, density[None, :], 0.0) * grid.cell_area
+        cell_cost = np.einsum("nsc,nc->ns", np.where(own[:, None, :], f, 0.0), weight)
+        gradient = np.stack([cell_cost[:, 0] - cell_cost[:, 1], cell_cost[:, 2] - cell_cost[:, 3]], axis=-1) / (2 * h)
+        mass = np.maximum(stats.masses, 1e-300)
+        current_positions = current_positions - gradient / (2.0 * mass[:, None])
+        current_positions = np.clip(current_positions, [x_min, y_min], [x_max, y_max])
+    return best, best_cost
