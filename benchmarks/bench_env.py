@@ -7,7 +7,8 @@ window; resets inside the window count against throughput):
 * the single env, ``FlowCoverageEnv`` (default scenario, n = 8, 64²), through
   :func:`benchmarks.peers.measure_parallel_env`, exactly as MPE2 is measured;
 * the batched env, :class:`flowcov_env.batched.BatchedFlowCoverageEnv`, B = 1, 64, 1024 copies on 32² and
-  64² grids (automatic resets inside the window);
+  64² grids (automatic resets inside the window), default (warped metric) scenario, plus ``still_water``
+  (Euclidean metric) at 1024 copies × 32²;
 * the peers: PettingZoo MPE2 ``simple_spread_v4`` (N = 8) and VMAS ``simple_spread`` (8 agents, 1,024
   envs, CPU), skipped with a note when not installed (``pip install mpe2 vmas``);
 * how the step time grows with the vessels (4, 8, 16, 32 at 64²) and with the grid (32², 64², 128² at
@@ -144,6 +145,8 @@ def main(argv: list[str] | None = None) -> int:
     for grid in (32, 64):
         for b in batches:
             batched[(b, grid)] = measure("flowcov", "bench_batched", num_envs=b, grid_cells=grid)
+    # the Euclidean metric (still water) beside the warped default, at the size of the VMAS target
+    still = measure("flowcov", "bench_batched", num_envs=batches[-1], grid_cells=32, scenario="still_water")
     mpe = vmas = None
     if not args.no_peers:
         mpe = measure("peer", "bench_mpe2_simple_spread", n_agents=8)
@@ -189,6 +192,9 @@ def main(argv: list[str] | None = None) -> int:
     if vmas and batched.get((1024, 32)):
         targets.append(f"batched 1,024 × 8 at 32² / VMAS = {batched[(1024, 32)].agent_steps_per_s / vmas.agent_steps_per_s:.2f}× "
                        f"agent-steps/s (target ≥ 2×)")
+    if vmas and still:
+        targets.append(f"batched {still.batch:,} × 8 at 32², still_water (Euclidean) / VMAS = "
+                       f"{still.agent_steps_per_s / vmas.agent_steps_per_s:.2f}× agent-steps/s")
     print()
     for line in targets:
         print(f"- {line}")

@@ -116,7 +116,7 @@ class BatchedFlowCoverageEnv:
         for b in range(B):
             if seeds[b] is not None:
                 self._rngs[b] = np.random.default_rng(seeds[b])
-            self._start_copy(b)
+        self._start_copies(np.arange(B))
         self._scales = core.observation_scales(self._model, self._peak)
         self._stats = core.partition(self._model, self._eta[..., :2], self._density, self._current_state, self.time,
                                      parallel=self.parallel)
@@ -135,22 +135,25 @@ class BatchedFlowCoverageEnv:
             raise ValueError(f"seed must be an int or a list of {self.num_envs} seeds, got {len(seeds)}")
         return seeds
 
-    def _start_copy(self, b: int) -> None:
-        """Draw copy b's starting state from its generator (the single env's reset, same draws)."""
-        start = core.draw_episode(self._model, self._rngs[b])
-        self._eta[b] = start.eta
-        self._nu[b] = 0.0
-        self._coefficients[b] = start.coefficients
-        self._centres[b] = start.kernel_centres
-        self._weights[b] = start.kernel_weights
-        self._density[b] = start.density_grid
-        self._current_state[b] = start.current_state
-        self._h_ref[b] = start.cost_reference
-        self._peak[b] = start.density_peak
-        self.time[b] = 0.0
-        self.cycle[b] = 0
-        self._last_tau[b] = 0.0
-        self._effort[b] = 0.0
+    def _start_copies(self, copies: NDArray[np.int64]) -> None:
+        """Draw the starting state of the ``copies`` from their generators (the single env's reset, same
+        draws; the density grids of all of them in one pass)."""
+        starts = core.draw_episodes(self._model, [self._rngs[int(b)] for b in copies])
+        if not starts:
+            return
+        self._eta[copies] = np.stack([s.eta for s in starts])
+        self._nu[copies] = 0.0
+        self._coefficients[copies] = np.stack([s.coefficients for s in starts])
+        self._centres[copies] = np.stack([s.kernel_centres for s in starts])
+        self._weights[copies] = np.stack([s.kernel_weights for s in starts])
+        self._density[copies] = np.stack([s.density_grid for s in starts])
+        self._current_state[copies] = np.stack([s.current_state for s in starts])
+        self._h_ref[copies] = [s.cost_reference for s in starts]
+        self._peak[copies] = [s.density_peak for s in starts]
+        self.time[copies] = 0.0
+        self.cycle[copies] = 0
+        self._last_tau[copies] = 0.0
+        self._effort[copies] = 0.0
 
     def step(self, actions: FloatArray) -> tuple[NDArray[np.float32], FloatArray, NDArray[np.bool_],
                                                  NDArray[np.bool_], dict[str, Any]]:
@@ -218,8 +221,7 @@ class BatchedFlowCoverageEnv:
 
     def _reset_copies(self, copies: NDArray[np.int64], obs: NDArray[np.float32]) -> NDArray[np.float32]:
         """Automatic reset of the ``copies`` whose episode ended; returns obs with their new first rows."""
-        for b in copies:
-            self._start_copy(int(b))
+        self._start_copies(copies)
         stats = core.partition(self._model, self._eta[copies, :, :2], self._density[copies],
                                self._current_state[copies], self.time[copies], parallel=self.parallel)
         fields = ("labels", "masses", "centroids", "cell_costs", "unreachable_mass")

@@ -54,6 +54,8 @@ __all__ = [
     "StepModel",
     "EpisodeStart",
     "draw_episode",
+    "draw_episodes",
+    "grid_density",
     "integrate",
     "advance_current",
     "partition",
@@ -171,6 +173,26 @@ def draw_episode(model: StepModel, rng: np.random.Generator) -> EpisodeStart:
     U(1 − s, 1 + s) when the scenario has a parameter spread s; the density and the current's state as
     their configs draw them. H_ref = M_Q·|Q|/n.
     """
+    return draw_episodes(model, [rng])[0]
+
+
+def draw_episodes(model: StepModel, rngs: list[np.random.Generator]) -> list[EpisodeStart]:
+    """:func:`draw_episode` for each generator (the same draws, in the same order, from each), with the
+    density of every episode on the grid computed in one pass over all of them (same values)."""
+    starts = [_draw(model, rng) for rng in rngs]
+    if not starts:
+        return starts
+    grids = grid_density(model, np.stack([s.kernel_centres for s in starts]), np.stack([s.kernel_weights for s in starts]))
+    scale = model.grid.cell_area * model.area / model.config.n_vessels
+    for start, density_grid in zip(starts, grids):
+        start.density_grid = density_grid
+        start.cost_reference = float(density_grid.sum() * scale)
+        start.density_peak = float(density_grid.max())
+    return starts
+
+
+def _draw(model: StepModel, rng: np.random.Generator) -> EpisodeStart:
+    """One episode's random draws; the density grid and what derives from it are filled in later."""
     config, n = model.config, model.config.n_vessels
     x_min, x_max, y_min, y_max = config.region
     positions = rng.uniform([x_min, y_min], [x_max, y_max], size=(n, 2))
@@ -181,18 +203,29 @@ def draw_episode(model: StepModel, rng: np.random.Generator) -> EpisodeStart:
     else:
         coefficients = np.broadcast_to(config.vessel.coefficients, (n, 6)).copy()
     centres, weights = config.density.sample(config.region, rng)
-    density_grid = mixture_density(model.grid_points, centres, model.sigmas, weights)
     current_state = config.current.initial_state(rng)
     return EpisodeStart(
         eta=np.concatenate([positions, headings], axis=-1),
         coefficients=coefficients,
         kernel_centres=centres,
         kernel_weights=weights,
-        density_grid=density_grid,
+        density_grid=None,
         current_state=current_state,
-        cost_reference=float(density_grid.sum() * model.grid.cell_area * model.area / n),
-        density_peak=float(density_grid.max()),
+        cost_reference=math.nan,
+        density_peak=math.nan,
     )
+
+
+def grid_density(model: StepModel, centres: FloatArray, weights: FloatArray) -> FloatArray:
+    """φ on the grid, (B, C), for kernel centres (B, m, 2) and weights (B, m); each copy's values do not
+    depend on the others (the compiled kernel sums point by point; the numpy path goes copy by copy)."""
+    points = model.grid_points
+    if model.use_kernels:
+        out = np.empty((centres.shape[0], points.shape[0]))
+        mixture_density_kernel(np.broadcast_to(points, (centres.shape[0],) + points.shape), centres, model.sigmas,
+                               weights, out)
+        return out
+    return np.stack([mixture_density(points, c, model.sigmas, w) for c, w in zip(centres, weights)])
 
 
 def integrate(

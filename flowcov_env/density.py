@@ -7,6 +7,7 @@ weight, and only ratios of H matter.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -29,6 +30,14 @@ def grid_centres(region: tuple[float, float, float, float], rows: int, cols: int
     xs = x_min + (np.arange(cols) + 0.5) * (x_max - x_min) / cols
     ys = y_min + (np.arange(rows) + 0.5) * (y_max - y_min) / rows
     return np.stack(np.meshgrid(xs, ys, indexing="xy"), axis=-1).reshape(-1, 2)
+
+
+@functools.lru_cache(maxsize=64)
+def _fixed_centres(region: tuple[float, float, float, float], rows: int, cols: int) -> FloatArray:
+    """:func:`grid_centres`, computed once per split (read-only: callers copy)."""
+    centres = grid_centres(region, rows, cols)
+    centres.setflags(write=False)
+    return centres
 
 
 _SQRT_2PI = math.sqrt(2.0 * math.pi)
@@ -102,7 +111,7 @@ class DensityConfig:
         self, region: tuple[float, float, float, float], rng: np.random.Generator, batch_shape: tuple[int, ...] = ()
     ) -> tuple[FloatArray, FloatArray]:
         """Centres (*batch, m, 2) in m and weights (*batch, m) for one episode per batch entry."""
-        centres = np.broadcast_to(grid_centres(region, self.rows, self.cols), batch_shape + (self.n_kernels, 2)).copy()
+        centres = np.broadcast_to(_fixed_centres(tuple(region), self.rows, self.cols), batch_shape + (self.n_kernels, 2)).copy()
         if self.centre_jitter > 0:
             cell = np.array([(region[1] - region[0]) / self.cols, (region[3] - region[2]) / self.rows])
             centres += rng.uniform(-self.centre_jitter, self.centre_jitter, centres.shape) * cell

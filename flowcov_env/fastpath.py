@@ -179,6 +179,9 @@ class FastPartition:
         diagonal = math.hypot(box.tile_x.max() - box.tile_x.min(), box.tile_y.max() - box.tile_y.min())
         self.n_panels = max(2, math.ceil(1.5 * diagonal / slowest / self.delta))
         self._cache: dict[tuple[float, int], _Tables] = {}
+        # the Euclidean metric skips the tiles: a brute-force pass over the grid costs less at these sizes
+        self._grid_x = np.ascontiguousarray(grid.points[:, 0])
+        self._grid_y = np.ascontiguousarray(grid.points[:, 1])
 
     # ------------------------------------------------------------------ tables
     def tables(self, current_state: FloatArray, t: FloatArray, n_panels: int | None = None) -> _Tables:
@@ -297,6 +300,12 @@ class FastPartition:
         cell_costs = np.empty((batch, n))
         unreachable = np.empty(batch)
         status = np.empty(batch, dtype=np.int64)
+        if not self.warped:
+            run = kernels.euclidean_parallel if parallel and batch > 1 else kernels.euclidean_serial
+            run(positions, self._grid_x, self._grid_y, density, grid.cell_area, labels, masses, centroids, cell_costs,
+                unreachable, status)
+            return CellStatistics(labels=labels, masses=masses, centroids=centroids, cell_costs=cell_costs,
+                                  unreachable_mass=unreachable), status
         run = kernels.partition_parallel if parallel and batch > 1 else kernels.partition_serial
         run(positions, layout.tile_x, layout.tile_y, layout.tile_start, layout.tile_box, layout.tile_radius,
             layout.tile_point, density, grid.cell_area, self.warped, self.speed, tables.iterations,

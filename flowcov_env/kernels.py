@@ -22,6 +22,10 @@ evaluated there (exactly, the same formulas as the reference). The bounds are ri
   ‖m‖), so every iterate lies in [T₀/(1 + η), T₀/(1 − η)] with η = κε/(U − ‖w₀‖), by induction over k once
   the upper end is a fixed point of hi = T₀,hi/(1 − η(hi)).
 
+For the Euclidean metric, :class:`flowcov_env.fastpath.FastPartition` calls :func:`euclidean_serial` (a
+brute-force pass point by point, cheaper than the tiles' bookkeeping at these sizes) instead; the tile
+kernel's Euclidean branch is kept for direct callers.
+
 The mean current m(τ) enters the kernel as polynomial panels (degree PANEL_COEFFS − 1 in the local
 variable s ∈ [−1, 1]); panel j covers τ ∈ [jΔ, (j + 2)Δ], so every tile whose iterates span less than Δ
 evaluates them with one panel's coefficients held in registers (a vectorisable loop); other tiles pick a
@@ -466,3 +470,79 @@ def partition_parallel(positions, tile_x, tile_y, tile_start, tile_box, tile_rad
         _partition_one(b, positions, tile_x, tile_y, tile_start, tile_box, tile_radius, tile_point, density,
                        cell_area, warped, speed, iterations, w0, panels, panel_ok, n_panels, delta, band_up, band_dn,
                        labels, masses, centroids, cell_costs, unreachable, status, work, label_t, first_cost)
+
+
+
+@njit(fastmath={"reassoc", "nsz", "contract"}, inline="always")
+def _euclidean_one(b, positions, grid_x, grid_y, density, cell_area, labels, masses, centroids, cell_costs,
+                   unreachable, vx, vy, mass, first_x, first_y, cost_sum):
+    """Euclidean partition of copy ``b`` by brute force, point by point: every vessel's ‖q − p‖² (ties to
+    the lowest index, as argmin), and the point's weight, first moment and cost added to its owner. No
+    tiles and no bounds: at a handful of vessels this costs less than the tiles' bookkeeping. ``vx`` …
+    ``cost_sum`` are (n,) scratch arrays."""
+    n = positions.shape[1]
+    n_cells = grid_x.shape[0]
+    for i in range(n):
+        vx[i] = positions[b, i, 0]
+        vy[i] = positions[b, i, 1]
+        mass[i] = 0.0
+        first_x[i] = 0.0
+        first_y[i] = 0.0
+        cost_sum[i] = 0.0
+    missing = 0.0
+    for c in range(n_cells):
+        x = grid_x[c]
+        y = grid_y[c]
+        best = math.inf
+        owner = -1
+        for i in range(n):
+            dx = x - vx[i]
+            dy = y - vy[i]
+            cost = dx * dx + dy * dy
+            if cost < best:
+                best = cost
+                owner = i
+        labels[b, c] = owner
+        w = density[b, c] * cell_area
+        if owner < 0:
+            missing += w
+        else:
+            mass[owner] += w
+            first_x[owner] += w * x
+            first_y[owner] += w * y
+            cost_sum[owner] += w * best
+    for i in range(n):
+        masses[b, i] = mass[i]
+        cell_costs[b, i] = cost_sum[i]
+        if mass[i] > 0.0:
+            centroids[b, i, 0] = first_x[i] / mass[i]
+            centroids[b, i, 1] = first_y[i] / mass[i]
+        else:  # an empty cell's centroid is the vessel itself
+            centroids[b, i, 0] = vx[i]
+            centroids[b, i, 1] = vy[i]
+    unreachable[b] = missing
+
+
+@njit
+def euclidean_serial(positions, grid_x, grid_y, density, cell_area, labels, masses, centroids, cell_costs,
+                     unreachable, status):
+    """:func:`_euclidean_one` for every copy, one after the other."""
+    n = positions.shape[1]
+    scratch = np.empty((6, n))
+    for b in range(positions.shape[0]):
+        _euclidean_one(b, positions, grid_x, grid_y, density, cell_area, labels, masses, centroids, cell_costs,
+                       unreachable, scratch[0], scratch[1], scratch[2], scratch[3], scratch[4], scratch[5])
+        status[b] = 0
+
+
+@njit(parallel=True)
+def euclidean_parallel(positions, grid_x, grid_y, density, cell_area, labels, masses, centroids, cell_costs,
+                       unreachable, status):
+    """:func:`_euclidean_one` for every copy, the copies spread over the cores (each copy's arithmetic is
+    the serial one, so the results are bit-identical to :func:`euclidean_serial`)."""
+    n = positions.shape[1]
+    for b in prange(positions.shape[0]):
+        scratch = np.empty((6, n))
+        _euclidean_one(b, positions, grid_x, grid_y, density, cell_area, labels, masses, centroids, cell_costs,
+                       unreachable, scratch[0], scratch[1], scratch[2], scratch[3], scratch[4], scratch[5])
+        status[b] = 0

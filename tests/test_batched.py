@@ -76,12 +76,13 @@ def test_velocity_mode_and_local_reward_replay():
             np.testing.assert_array_equal(obs[k], singles[k][t + 1]["next_obs"])
 
 
-def test_parallel_and_serial_kernels_agree():
+@pytest.mark.parametrize("scenario", ["default", "still_water"])
+def test_parallel_and_serial_kernels_agree(scenario):
     rng = np.random.default_rng(3)
     actions = rng.uniform(-1, 1, size=(6, 20, 8, 2))
     results = []
     for parallel in (False, True):
-        env = BatchedFlowCoverageEnv(20, scenario="default", grid_cells=24, parallel=parallel)
+        env = BatchedFlowCoverageEnv(20, scenario=scenario, grid_cells=24, parallel=parallel)
         env.reset(seed=0)
         results.append([env.step(a)[:2] for a in actions])
     for (obs_a, rew_a), (obs_b, rew_b) in zip(*results):
