@@ -33,13 +33,13 @@ from flowcov_env import ScenarioConfig, make_scenario, parallel_env
 from flowcov_env.scenarios import CURRENT_KINDS
 from training.sb3_adaptor import ParallelEnvVecEnv, SubprocParallelEnvVecEnv
 
-__all__ = ["ACTION_TRANSFORMS", "ActionTransformVecEnv", "VEC_ENV_KINDS", "batched_available", "make_env", "make_vec_env", "resolve_scenario", "scenario_to_data"]
+__all__ = ["ACTION_TRANSFORMS", "ActionTransformVecEnv", "REWARD_TRANSFORMS", "RewardTransformVecEnv", "VEC_ENV_KINDS", "batched_available", "make_env", "make_vec_env", "resolve_scenario", "scenario_to_data"]
 
 #: Transports accepted by :func:`make_vec_env`.
 VEC_ENV_KINDS = ("dummy", "subproc", "batched")
 
 
-def linear_surge(actions: np.ndarray) -> np.ndarray:
+def linear_surge(actions: np.ndarray, observations: np.ndarray | None = None) -> np.ndarray:
     """Velocity mode scales a surge action a₀ < 0 by ¼ (slow astern). This map gives the network a surge set-point
     with the same slope on both sides of 0: a₀ = b₀ for b₀ ≥ 0 and a₀ = max(4·b₀, −1) below, so u* = 1.2·b₀ m/s
     for b₀ ∈ [−¼, 1] (astern saturating at −0.3 m/s). Without it, Gaussian exploration noise on a₀ is 4× weaker on
@@ -51,8 +51,27 @@ def linear_surge(actions: np.ndarray) -> np.ndarray:
     return out
 
 
-#: Named maps network output → env action (``action_transform`` in the hyperparameters).
-ACTION_TRANSFORMS = {"none": lambda actions: actions, "linear_surge": linear_surge}
+def world_velocity(actions: np.ndarray, observations: np.ndarray | None = None) -> np.ndarray:
+    """The network outputs a desired velocity (v_x, v_y) in Q's frame (each in [−1, 1], ×speed_setpoint_max); a
+    fixed guidance law (line-of-sight, like the paper's guidance stage) turns it into velocity-mode set-points
+    from the vessel's own heading (observation[2:4], cos ψ and sin ψ): heading error e = wrap(atan2(v_y, v_x) − ψ),
+    a₀ = min(|v|, 1)·max(cos e, 0) (ahead only), a₁ = clip(2e, −1, 1)·min(1, 5|v|) (no turning when |v| ≈ 0).
+    An output of 0 holds the vessel still, and the map from the vessel's position to a good output no longer
+    has to rotate with its heading. Needs the observations (applied by ActionTransformVecEnv and SB3Policy)."""
+    out = np.array(actions, dtype=np.float32, copy=True)
+    obs = np.asarray(observations, dtype=np.float64)
+    vx, vy = out[..., 0].astype(np.float64), out[..., 1].astype(np.float64)
+    speed = np.minimum(np.hypot(vx, vy), 1.0)
+    error = np.arctan2(vy, vx) - np.arctan2(obs[..., 3], obs[..., 2])
+    error = (error + np.pi) % (2.0 * np.pi) - np.pi
+    out[..., 0] = speed * np.maximum(np.cos(error), 0.0)
+    out[..., 1] = np.clip(2.0 * error, -1.0, 1.0) * np.minimum(1.0, 5.0 * speed)
+    return out
+
+
+#: Named maps (network output, raw observation) → env action (``action_transform`` in the hyperparameters).
+ACTION_TRANSFORMS = {"none": lambda actions, observations=None: actions, "linear_surge": linear_surge,
+                     "world_velocity": world_velocity}
 
 
 class ActionTransformVecEnv(VecEnvWrapper):
@@ -65,14 +84,54 @@ class ActionTransformVecEnv(VecEnvWrapper):
         self.transform_name = name
         self._transform = ACTION_TRANSFORMS[name]
 
+        self._last_obs: np.ndarray | None = None
+
     def step_async(self, actions: np.ndarray) -> None:
-        self.venv.step_async(self._transform(np.clip(actions, -1.0, 1.0)))
+        self.venv.step_async(self._transform(np.clip(actions, -1.0, 1.0), self._last_obs))
 
     def step_wait(self):
-        return self.venv.step_wait()
+        obs, rewards, dones, infos = self.venv.step_wait()
+        self._last_obs = np.array(obs, copy=True)  # after auto-reset: the observation the next action answers
+        return obs, rewards, dones, infos
+
+    def reset(self):
+        obs = self.venv.reset()
+        self._last_obs = np.array(obs, copy=True)
+        return obs
+
+
+#: Training-only reward maps (``reward_transform`` in the hyperparameters); they never change the observation.
+REWARD_TRANSFORMS = ("none", "centroid_distance")
+
+
+class RewardTransformVecEnv(VecEnvWrapper):
+    """Replace each row's reward by a per-vessel one built from the env's infos (training only).
+
+    ``"centroid_distance"``: r_i = −|p_i − C_i| / √(|Q|/n), C_i the centroid of vessel i's cell under the true
+    density (``info["centroid"]``, the same information the env's own reward uses). Moving every vessel to its
+    cell's centroid is Lloyd's algorithm, whose fixed points are the centroidal Voronoi configurations that
+    minimise H, so this is a per-vessel (credit-assigned) signal for the team objective. The policy's
+    observation is unchanged: a policy trained with it uses only what the default observation carries.
+    """
+
+    def __init__(self, venv: VecEnv, name: str, scale: float) -> None:
+        if name not in REWARD_TRANSFORMS:
+            raise ValueError(f"reward_transform must be one of {REWARD_TRANSFORMS}, got {name!r}")
+        super().__init__(venv)
+        self.transform_name = name
+        self.scale = float(scale)
 
     def reset(self):
         return self.venv.reset()
+
+    def step_wait(self):
+        obs, rewards, dones, infos = self.venv.step_wait()
+        if self.transform_name == "centroid_distance":
+            rewards = np.array(rewards, dtype=np.float32, copy=True)
+            for i, info in enumerate(infos):
+                d = np.asarray(info["centroid"], dtype=float) - np.asarray(info["position"], dtype=float)
+                rewards[i] = -float(np.hypot(d[0], d[1])) / self.scale
+        return obs, rewards, dones, infos
 
 
 def batched_available() -> bool:
@@ -98,6 +157,7 @@ def make_vec_env(
     vec_env: str = "dummy",
     monitor: bool = True,
     action_transform: str | None = None,
+    reward_transform: str | None = None,
 ) -> VecEnv:
     """``n_envs`` copies of the scenario as one SB3 VecEnv (one row per vessel per copy).
 
@@ -109,6 +169,7 @@ def make_vec_env(
         vec_env: ``"dummy"``, ``"subproc"`` or ``"batched"`` (see the module docstring).
         monitor: wrap in ``VecMonitor`` (episode return and length per row in ``info["episode"]``).
         action_transform: a name of :data:`ACTION_TRANSFORMS` (``None`` / ``"none"``: actions pass unchanged).
+        reward_transform: a name of :data:`REWARD_TRANSFORMS` (training only; ``None`` / ``"none"``: the env's reward).
 
     Raises:
         ValueError: unknown ``vec_env``, ``n_envs < 1``, or ``"batched"`` without ``flowcov_env.sb3_vec_env``.
@@ -129,6 +190,12 @@ def make_vec_env(
         venv.seed(seed)
     if action_transform not in (None, "none"):
         venv = ActionTransformVecEnv(venv, action_transform)
+    if reward_transform not in (None, "none"):
+        if vec_env == "batched":
+            raise ValueError("reward_transform needs the per-vessel infos of the 'dummy' or 'subproc' adaptor")
+        config = resolve_scenario(scenario, env_kwargs)
+        x0, x1, y0, y1 = config.region
+        venv = RewardTransformVecEnv(venv, reward_transform, float(np.sqrt((x1 - x0) * (y1 - y0) / config.n_vessels)))
     return VecMonitor(venv) if monitor else venv
 
 

@@ -133,8 +133,9 @@ class SB3Policy:
         if not agents:
             return {}
         batch = np.stack([np.asarray(observations[a], dtype=np.float32) for a in agents])
+        raw = batch
         if self.obs_normalizer is not None:
             batch = self.obs_normalizer.normalize_obs(batch)
         actions, _ = self.model.predict(batch, deterministic=self.deterministic)
-        actions = self._transform(np.clip(np.asarray(actions, dtype=np.float32), -1.0, 1.0))
+        actions = self._transform(np.clip(np.asarray(actions, dtype=np.float32), -1.0, 1.0), raw)
         return {agent: actions[i] for i, agent in enumerate(agents)}

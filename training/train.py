@@ -45,9 +45,9 @@ from stable_baselines3 import PPO, SAC
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList, CheckpointCallback, EvalCallback
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
-from stable_baselines3.common.vec_env import VecEnv, VecNormalize
+from stable_baselines3.common.vec_env import VecEnv, VecMonitor, VecNormalize
 
-from training.envs import VEC_ENV_KINDS, batched_available, make_vec_env, resolve_scenario, scenario_to_data
+from training.envs import VEC_ENV_KINDS, RewardTransformVecEnv, batched_available, make_vec_env, resolve_scenario, scenario_to_data
 
 __all__ = [
     "ALGOS",
@@ -82,7 +82,7 @@ HYPERPARAMS_DIR = Path(__file__).resolve().parent / "hyperparams"
 
 #: Hyperparameter keys read by the train script; the rest go to the algorithm's constructor.
 TRAIN_KEYS = ("policy", "n_envs", "n_timesteps", "env_kwargs", "normalize", "eval_freq", "n_eval_envs", "save_freq",
-              "action_transform")
+              "action_transform", "reward_transform")
 
 #: Eval env seed = training seed + this (never the training episodes).
 EVAL_SEED_OFFSET = 10_000
@@ -296,11 +296,15 @@ def train(
     kwargs = algo_kwargs(resolved)
     gamma = float(kwargs.get("gamma", 0.99))
     transform = resolved.get("action_transform")
-    venv = make_vec_env(scenario, env_overrides, n_copies, seed=seed, vec_env=vec_env, action_transform=transform)
+    venv = make_vec_env(scenario, env_overrides, n_copies, seed=seed, vec_env=vec_env, action_transform=transform,
+                        reward_transform=resolved.get("reward_transform"))  # the evaluation env keeps the env's reward
     eval_seed = seed + EVAL_SEED_OFFSET
     n_eval_copies = int(resolved.get("n_eval_envs", 1))
     eval_env = make_vec_env(scenario, env_overrides, n_eval_copies, seed=eval_seed, vec_env="dummy",
                             action_transform=transform)
+    if resolved.get("reward_transform") not in (None, "none"):
+        # same wrapper depth as the training env (SB3's sync_envs_normalization walks both), the env's own reward
+        eval_env = VecMonitor(RewardTransformVecEnv(eval_env.venv, "none", 1.0))
     algo_class = ALGOS[algo]
     tensorboard_log = str(run_dir / "tb")
     try:

@@ -8,6 +8,8 @@
 # Keys consumed by the train script (everything else goes to the PPO constructor):
 #   policy, n_envs (env copies), n_timesteps, env_kwargs, normalize, eval_freq, n_eval_envs, save_freq,
 #   action_transform (a fixed map network output -> env action, training.envs.ACTION_TRANSFORMS; part of the policy).
+#   reward_transform (training env only, training.envs.REWARD_TRANSFORMS: "centroid_distance" replaces each vessel's
+#     reward by -|p_i - C_i|/sqrt(|Q|/n) from the env's infos; the evaluation env keeps the env's reward).
 #
 # env_kwargs (ScenarioConfig overrides, used for training and for the periodic evaluation):
 #   action_mode: velocity — the policy outputs surge-speed and yaw-rate set-points (u*, r*) and the env's
@@ -58,7 +60,9 @@ defaults:
 # same slope on both sides of 0 (velocity mode scales astern by 1/4; without it the first runs learned a steady
 # astern creep, plausibly because it lowers the effective exploration noise). Less exploration noise (std 0.37
 # instead of 0.61) and gamma 0.95 (the gain of a move shows within ~20 decisions). This recipe does NOT beat
-# drift yet (training/RECIPE.md has the numbers and what was tried).
+# drift (training/RECIPE.md has the numbers and what was tried, including the 2nd diagnosis session: a per-vessel
+# centroid-distance reward, a world-frame velocity action (action_transform: world_velocity), gamma 0.99,
+# 5 s decisions, observation normalisation; none made PPO learn, even with the privileged centroid observation).
 still_water:
   n_timesteps: 150000
   action_transform: linear_surge
