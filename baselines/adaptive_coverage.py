@@ -14,7 +14,8 @@ over its ``physics_substeps``):
    computed with :func:`flowcov_env.metric.travel_cost` / :func:`flowcov_env.partition.cell_statistics`
    and the current it measures, frozen (Euclidean cells in a Euclidean scenario); its estimated mass and
    centroid Ĉ_i (17) use φ̂_i = Kᵀâ_i.
-4. **Guidance** (:mod:`baselines.guidance`): (19) towards Ĉ_i with the speed bound, the arrival radius
+4. **Guidance** (:mod:`baselines.guidance`): (19) towards Ĉ_i (kept inside Q: an empty cell's
+   "centroid" is the vessel's own position, which may lie outside) with the speed bound, the arrival radius
    and station keeping against the current.
 5. **Adaptive backstepping** (:mod:`baselines.backstepping`): (40)/(44) with the 6-parameter Θ and a
    numerically filtered α̇ (the α̇ route is stated there), Θ̂(0) = 0, output τ_u, τ_r normalised into the
@@ -266,6 +267,9 @@ class CoverageController:
         vessel = env.config.vessel
         self._limits = np.array([vessel.thrust_max, vessel.torque_max])
         self._dt = float(env.config.control_period)
+        x_min, x_max, y_min, y_max = env.region
+        half = 0.5 * np.array([(x_max - x_min) / env.grid.cells_x, (y_max - y_min) / env.grid.cells_y])
+        self._target_box = (np.array([x_min, y_min]) + half, np.array([x_max, y_max]) - half)
         self.low_level = AdaptiveBackstepping(self.config.backstepping, env.config.n_vessels, self._limits)
         self.diagnostics: dict[str, FloatArray] = {}
         self._mode: NDArray[np.int64] | None = None
@@ -285,6 +289,10 @@ class CoverageController:
         stacked = np.stack([observations[a] for a in agents])
         parts = env.observation_layout.unpack(stacked, env.observation_scales)
         target, density_error = self.source.update(parts, self._dt)
+        # a vessel whose cell is empty (e.g. swept outside Q) gets its own position as "centroid" from
+        # cell_statistics and would hold station there; every target is kept inside Q (by half a grid
+        # spacing, which never moves a true centroid: it is a weighted mean of grid points)
+        target = np.clip(target, self._target_box[0], self._target_box[1])
         heading, body = parts["heading"], parts["body_velocity"]
         out = guidance(self.config.guidance, parts["position"], heading, body[:, 1], parts["current"], target,
                        density_error, self._mode, surge=body[:, 0])

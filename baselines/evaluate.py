@@ -1,9 +1,15 @@
 """Evaluate the baselines on a scenario over a set of seeds: table, the paper's figures, an animation.
 
-    python -m baselines.evaluate --scenario default --seeds 8 --out outputs/default
-    python -m baselines.evaluate --scenario still_water --seeds 20 --out outputs/still_water
-    python -m baselines.evaluate --scenario zuo2016 --seeds 1 --out outputs/zuo2016
+    python -m baselines.evaluate --scenario default --seeds 6 --out outputs/default
+    python -m baselines.evaluate --scenario still_water --seeds 20 --restarts 16 --reference-samples 5 --iterations 100 \
+        --policies adaptive,lloyd_estimate,lloyd_clairvoyant,drift,random --out outputs/still_water
+    python -m baselines.evaluate --scenario zuo2016 --seeds 1 --restarts 6 --iterations 60 --frame-every 40 \
+        --policies adaptive,adaptive_descent,lloyd_clairvoyant,drift --out outputs/zuo2016
     python -m baselines.evaluate --quick --out /tmp/quick          # a few decisions, for tests
+
+Policies (:data:`baselines.episodes.POLICY_FACTORIES`): ``adaptive`` (the paper's controller),
+``adaptive_descent`` (the same with the H-descent target instead of the warped centroid; identical in
+still water), ``lloyd_estimate``, ``lloyd_clairvoyant``, ``drift``, ``random``.
 
 Writes under ``--out``: ``results.md`` and ``results.csv`` (per policy: mean and 95 % t-interval over seeds
 of the final H/H_CVT, its median, the final H/H*, ∫H/H_CVT dt, the time to within 5 % of H_CVT, the
@@ -295,16 +301,16 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m baselines.evaluate", description=__doc__.split("\n")[0])
     parser.add_argument("--scenario", default="default", help="a flowcov_env preset (default: default)")
     parser.add_argument("--out", type=Path, default=None, help="output folder (default: outputs/<scenario>)")
-    parser.add_argument("--seeds", type=int, default=8, help="number of seeds (default 8)")
+    parser.add_argument("--seeds", type=int, default=6, help="number of seeds (default 6)")
     parser.add_argument("--first-seed", type=int, default=0, help="first seed (default 0); figures use it")
-    parser.add_argument("--policies", default="adaptive,lloyd_estimate,lloyd_clairvoyant,drift,random",
+    parser.add_argument("--policies", default="adaptive,adaptive_descent,lloyd_estimate,lloyd_clairvoyant,drift,random",
                         help="comma-separated policies")
     parser.add_argument("--max-cycles", type=int, default=None, help="override the episode length (decisions)")
     parser.add_argument("--override", default="{}", help="JSON of extra scenario overrides, e.g. '{\"grid_cells\": 48}'")
     parser.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1), help="worker processes (default 2)")
-    parser.add_argument("--reference-samples", type=int, default=5, help="times at which H_CVT(t) is computed")
-    parser.add_argument("--restarts", type=int, default=16, help="random Lloyd restarts per reference")
-    parser.add_argument("--iterations", type=int, default=100, help="Lloyd iterations per restart at most")
+    parser.add_argument("--reference-samples", type=int, default=3, help="times at which H_CVT(t) is computed")
+    parser.add_argument("--restarts", type=int, default=8, help="random Lloyd restarts per reference (plus warm starts)")
+    parser.add_argument("--iterations", type=int, default=80, help="Lloyd iterations per restart at most")
     parser.add_argument("--frame-every", type=int, default=None, help="decisions between animation frames")
     parser.add_argument("--no-animation", action="store_true", help="skip the GIF")
     parser.add_argument("--quick", action="store_true", help="a few decisions, 2 seeds, tiny references (tests)")

@@ -15,7 +15,7 @@ from baselines.stress import stress_episode  # noqa: E402
 
 FIGURES = ("fig2_partitions.png", "fig4_estimated_density.png", "fig5_cell_mass_error.png", "fig6_trajectories.png",
            "fig7_e_beta.png", "fig8_inputs.png", "theta_hat.png", "cost_ratio.png", "episode.gif")
-POLICIES = ["adaptive", "lloyd_estimate", "lloyd_clairvoyant", "drift", "random"]
+POLICIES = ["adaptive", "adaptive_descent", "lloyd_estimate", "lloyd_clairvoyant", "drift", "random"]
 
 
 def test_quick_evaluation_writes_the_table_and_the_figures(tmp_path):
