@@ -1,7 +1,7 @@
 """Train → resume → load → compare on a tiny problem, seeded determinism, and bootstrapping at truncation.
 
 Everything runs on a 16 × 16 grid with 20-decision episodes so the whole file takes well under a minute;
-training to a good policy is the recipe's job (training/RECIPE.md), not these tests'.
+training to a good policy is the recipe's job (README.md, "Training (recipe)"), not these tests'.
 """
 
 from __future__ import annotations

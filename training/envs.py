@@ -44,7 +44,7 @@ def linear_surge(actions: np.ndarray, observations: np.ndarray | None = None) ->
     with the same slope on both sides of 0: a₀ = b₀ for b₀ ≥ 0 and a₀ = max(4·b₀, −1) below, so u* = 1.2·b₀ m/s
     for b₀ ∈ [−¼, 1] (astern saturating at −0.3 m/s). Without it, Gaussian exploration noise on a₀ is 4× weaker on
     the astern side, so shifting the mean astern lowers the *effective* noise and PPO learns a steady astern
-    creep that piles the vessels against a side of Q (training/RECIPE.md)."""
+    creep that piles the vessels against a side of Q (README.md, "Training (recipe)")."""
     out = np.array(actions, dtype=np.float32, copy=True)
     surge = out[..., 0]
     out[..., 0] = np.where(surge < 0, np.maximum(4.0 * surge, -1.0), surge)

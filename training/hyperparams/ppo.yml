@@ -60,7 +60,7 @@ defaults:
 # same slope on both sides of 0 (velocity mode scales astern by 1/4; without it the first runs learned a steady
 # astern creep, plausibly because it lowers the effective exploration noise). Less exploration noise (std 0.37
 # instead of 0.61) and gamma 0.95 (the gain of a move shows within ~20 decisions). This recipe does NOT beat
-# drift (training/RECIPE.md has the numbers and what was tried, including the 2nd diagnosis session: a per-vessel
+# drift (README.md, "Training (recipe)" has the numbers and what was tried, including the 2nd diagnosis session: a per-vessel
 # centroid-distance reward, a world-frame velocity action (action_transform: world_velocity), gamma 0.99,
 # 5 s decisions, observation normalisation; none made PPO learn, even with the privileged centroid observation).
 still_water:
