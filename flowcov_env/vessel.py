@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+import dataclasses
 from dataclasses import dataclass, fields
 
 import numpy as np
@@ -125,7 +126,15 @@ CYBERSHIP2 = VesselParams(
 )
 
 #: CyberShip II Froude-scaled by λ = 8 to a 10 m survey ASV: 3.9 m/s at full thrust.
-ASV_10M = CYBERSHIP2.froude_scaled(8.0, source="CyberShip II Froude-scaled by λ = 8 (flowcov_env)")
+#: The linear model keeps only CyberShip II's linear sway damping (d_v/m_v = 0.009/s at this scale) and drops
+#: its dominant quadratic term (Y_|v|v ≈ −36 kg/m at model scale); then a turn at speed builds a sway that lasts
+#: ~110 s and whose Munk moment m_uv·u·v exceeds the torque bound. d_v = 6700 kg/s is that quadratic term
+#: linearised at |v| = 1 m/s (model scale) and Froude-scaled (× 8^2.5).
+ASV_10M = dataclasses.replace(
+    CYBERSHIP2.froude_scaled(8.0, source=""),
+    d_v=6700.0,
+    source="CyberShip II Froude-scaled by λ = 8, sway damping linearised from its quadratic term (flowcov_env)",
+)
 
 
 def body_rates(u, v, r, tau_u, tau_r, m_u, m_v, m_r, d_u, d_v, d_r):
