@@ -31,6 +31,13 @@ def _figure(width: float, height: float):
     return fig
 
 
+def _save(fig: Any, path: Path) -> Path:
+    """Lay out, write and return the figure's path."""
+    fig.tight_layout()
+    fig.savefig(path)
+    return path
+
+
 def _grid(full: dict[str, Any]) -> Grid:
     cells_x, cells_y = full["grid_shape"]
     return Grid(tuple(full["region"]), cells_x, cells_y)
@@ -85,10 +92,7 @@ def _cost_ratio(records: list[Any], reference_times: FloatArray, reference_costs
     ax.set_title(f"coverage cost relative to the best CVT, seed {records[0].seed}")
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3, which="both")
-    fig.tight_layout()
-    path = out / "cost_ratio.png"
-    fig.savefig(path)
-    return path
+    return _save(fig, out / "cost_ratio.png")
 
 
 def _fig2(record: Any, grid: Grid, out: Path) -> Path:
@@ -102,10 +106,7 @@ def _fig2(record: Any, grid: Grid, out: Path) -> Path:
         ax.set_title(f"t = {time:.0f} s, w = ({current[0]:.2f}, {current[1]:.2f}) m/s\n"
                      "warped cells solid, standard Voronoi dashed", fontsize=9)
     fig.suptitle("Fig. 2: standard vs flow-warped partition of the same positions")
-    fig.tight_layout()
-    path = out / "fig2_partitions.png"
-    fig.savefig(path)
-    return path
+    return _save(fig, out / "fig2_partitions.png")
 
 
 def _fig4(record: Any, grid: Grid, out: Path) -> Path:
@@ -129,10 +130,7 @@ def _fig4(record: Any, grid: Grid, out: Path) -> Path:
         ax.set_title(title, fontsize=9)
         ax.set_xlabel("x (m)")
     fig.suptitle(f"Fig. 4: estimated density at t = {record.times[-1]:.0f} s ({record.policy})")
-    fig.tight_layout()
-    path = out / "fig4_estimated_density.png"
-    fig.savefig(path)
-    return path
+    return _save(fig, out / "fig4_estimated_density.png")
 
 
 def _fig5(record: Any, out: Path) -> Path:
@@ -144,10 +142,7 @@ def _fig5(record: Any, out: Path) -> Path:
     ax.set_xlabel("t (s)")
     ax.set_title("Fig. 5: estimated vs true mass of each vessel's (true) cell")
     ax.legend(fontsize=7, ncol=4, title="vessel", title_fontsize=7)
-    fig.tight_layout()
-    path = out / "fig5_cell_mass_error.png"
-    fig.savefig(path)
-    return path
+    return _save(fig, out / "fig5_cell_mass_error.png")
 
 
 def _fig6(record: Any, grid: Grid, out: Path) -> Path:
@@ -159,10 +154,7 @@ def _fig6(record: Any, grid: Grid, out: Path) -> Path:
     ax.plot(full["tracks"][-1][:, 0], full["tracks"][-1][:, 1], "+", color="w", ms=9, mew=1.5, zorder=7)
     ax.set_title(f"Fig. 6: trajectories (o start, + end), t = {record.times[-1]:.0f} s\n"
                  "warped cells solid, standard Voronoi dashed, x true centroids", fontsize=9)
-    fig.tight_layout()
-    path = out / "fig6_trajectories.png"
-    fig.savefig(path)
-    return path
+    return _save(fig, out / "fig6_trajectories.png")
 
 
 def _fig7(record: Any, out: Path) -> Path:
@@ -175,10 +167,7 @@ def _fig7(record: Any, out: Path) -> Path:
     ax = fig.add_subplot(2, 1, 2)
     _vessel_lines(ax, record.times, record.heading_error, "β_i (rad)")
     ax.set_xlabel("t (s)")
-    fig.tight_layout()
-    path = out / "fig7_e_beta.png"
-    fig.savefig(path)
-    return path
+    return _save(fig, out / "fig7_e_beta.png")
 
 
 def _fig8(record: Any, out: Path) -> Path:
@@ -192,10 +181,7 @@ def _fig8(record: Any, out: Path) -> Path:
         ax.axhline(-limit, color="k", lw=0.6, ls=":")
     ax.set_xlabel("t (s)")
     fig.suptitle("Fig. 8: control inputs (mean over each decision)")
-    fig.tight_layout()
-    path = out / "fig8_inputs.png"
-    fig.savefig(path)
-    return path
+    return _save(fig, out / "fig8_inputs.png")
 
 
 def _theta(record: Any, out: Path) -> Path:
@@ -206,10 +192,7 @@ def _theta(record: Any, out: Path) -> Path:
         ax.axhline(record.theta_true[0, k], color="k", lw=1.0, ls="--")
         ax.set_xlabel("t (s)")
     fig.suptitle("Θ̂(t) of the adaptive backstepping (dashed: the vessel's true value)")
-    fig.tight_layout()
-    path = out / "theta_hat.png"
-    fig.savefig(path)
-    return path
+    return _save(fig, out / "theta_hat.png")
 
 
 def _animation(record: Any, grid: Grid, out: Path) -> Path:
