@@ -11,7 +11,7 @@ over its ``physics_substeps``):
    *shared by communication* when ζ > 0; the neighbours and the weights l_ij = shared boundary length come
    from vessel i's own partition; a neighbour is identified by the position it broadcasts with its â_j).
 3. **Cell** (:mod:`baselines.local_cells`): vessel i's warped cell (10) among the positions it observes,
-   computed with :func:`flowcov_env.metric.travel_cost` / :func:`flowcov_env.partition.cell_statistics`
+   computed with the env's partition code (:func:`flowcov_env.fastpath.partition_statistics`)
    and the current it measures, frozen (Euclidean cells in a Euclidean scenario); its estimated mass and
    centroid Ĉ_i (17) use φ̂_i = Kᵀâ_i.
 4. **Guidance** (:mod:`baselines.guidance`): (19) towards Ĉ_i (kept inside Q: an empty cell's
@@ -45,8 +45,8 @@ from baselines.estimator import DensityEstimator, EstimatorConfig
 from baselines.guidance import STATION, GuidanceConfig, guidance
 from baselines.local_cells import boundary_weights, descent_targets, local_partition, view_positions
 from baselines.policy import Actions, Observations
+from flowcov_env.currents import ZeroCurrent
 from flowcov_env.density import gaussian_kernels
-from flowcov_env.partition import cell_statistics
 from flowcov_env.scenarios import ScenarioConfig
 
 FloatArray = NDArray[np.float64]
@@ -148,19 +148,38 @@ def _zuo2016_config() -> AdaptiveCoverageConfig:
     )
 
 
-#: Presets per scenario name; other scenarios fall back to the CyberShip one (see :func:`preset_for`).
+def _cybership_current_config() -> AdaptiveCoverageConfig:
+    # Inside its arrival radius a vessel follows its moving centroid at the station-keeping gain, so the
+    # fleet's motion is continuous Lloyd, ṗ ≈ k_s(C(p) − p), which nears the fixed point only at k_s(1 − ρ),
+    # ρ ≲ 1 the contraction of the centroid map. With k_s = 0.1/s the fleet on `default` was still converging
+    # at 400 s: final H/H_CVT 1.124 (seeds 0–5), and Lloyd's iteration from the final positions moved vessels
+    # by up to 10 m. Bow into the current, the hull holds a point firmly, so k_s = 0.5/s (ground speed ≤ 0.5
+    # m/s) and k₁ = 0.3/s: final H/H_CVT 1.033. In still water the same gains limit-cycle (holding a point
+    # there means turning on the spot: final e 1.6 m, H/H_CVT 1.04), so still water keeps k_s = 0.1/s.
+    still = _cybership_config()
+    return dataclasses.replace(
+        still.replace(guidance={"k1": 0.3, "station_gain": 0.5, "station_speed_max": 0.5}),
+        notes="CyberShip II gains for a current: stiffer station keeping (k_s = 0.5/s, k1 = 0.3/s); estimator "
+              "and backstepping as in still water")
+
+
+#: Presets per scenario name; other scenarios get one by whether they have a current (:func:`preset_for`).
 PRESETS: dict[str, AdaptiveCoverageConfig] = {
-    "default": _cybership_config(),
+    "default": _cybership_current_config(),
     "still_water": _cybership_config(),
-    "gauss_markov": _cybership_config(),
+    "gauss_markov": _cybership_current_config(),
     "zuo2016": _zuo2016_config(),
 }
 
 
 def preset_for(scenario: str | ScenarioConfig) -> AdaptiveCoverageConfig:
-    """The preset of a scenario (by name, or a config's ``name``); unknown names get the CyberShip preset."""
-    name = scenario if isinstance(scenario, str) else scenario.name
-    return PRESETS.get(name, PRESETS["default"])
+    """The preset of a scenario by name; a config of another name gets the CyberShip preset for a current
+    (``default``'s) unless its current is zero (``still_water``'s), and a bare unknown name ``default``'s."""
+    if isinstance(scenario, str):
+        return PRESETS.get(scenario, PRESETS["default"])
+    if scenario.name in PRESETS:
+        return PRESETS[scenario.name]
+    return PRESETS["still_water" if isinstance(scenario.current, ZeroCurrent) else "default"]
 
 
 class TargetSource(Protocol):
@@ -194,6 +213,7 @@ class EstimatedCentroids:
         self._points = env.grid.points
         self._metric = env.config.metric
         self._grid_kernels = gaussian_kernels(self._points, self._centres, self._sigmas)  # (C, m)
+        self._kernel_moments = (self._grid_kernels[:, :, None] * self._points[:, None, :]).reshape(len(self._points), -1)
         self.n_vessels = env.config.n_vessels
         self.estimator = DensityEstimator(self.config, self.n_vessels, self._centres.shape[0])
         self.view = None
@@ -211,11 +231,11 @@ class EstimatedCentroids:
         kernels_here = gaussian_kernels(position, self._centres, self._sigmas)  # (n, m)
         estimator.record(kernels_here, measured, dt)
         positions = view_positions(position, parts["neighbours"])
-        view = local_partition(positions, current, self._metric, self._grid, self.estimated_density(), self._points)
-        # F_i from the cell and the estimate before this update
+        view = local_partition(positions, current, self._metric, self._grid, self.estimated_density())
+        # F_i from the cell and the estimate before this update: ∫_{V_i} K(q)(q − p_i)ᵀ dq, as two products
         cell = view.own_mask * self._grid.cell_area  # (n, C)
-        offsets = self._points[None, :, :] - position[:, None, :]
-        first_moment = np.einsum("nc,cm,nck->nmk", cell, self._grid_kernels, offsets, optimize=True)
+        first_moment = (cell @ self._kernel_moments).reshape(-1, self._centres.shape[0], 2) \
+            - (cell @ self._grid_kernels)[:, :, None] * position[:, None, :]
         f_matrix = estimator.f_matrix(first_moment, view.mass)
         # neighbours: boundary weights in the view, identities by the broadcast positions
         lengths = boundary_weights(view.stats.labels, self._grid, self.n_vessels)[:, 1:]  # (n, n−1)
@@ -224,8 +244,8 @@ class EstimatedCentroids:
         neighbour_estimates = estimator.weights[who]  # (n, n−1, m), the previous decision's broadcast
         estimator.update(dt, f_matrix, lengths, neighbour_estimates)
         density = self.estimated_density()
-        stats = cell_statistics(view.costs, density, self._points, self._grid.cell_area, positions)
-        self.view = dataclasses.replace(view, stats=stats, mass=stats.masses[:, 0], centroid=stats.centroids[:, 0])
+        self.view = local_partition(positions, current, self._metric, self._grid, density)  # the same cells
+        stats = self.view.stats
         self.estimated_mass = stats.masses[:, 0]
         error = np.einsum("nm,nm->n", kernels_here, estimator.weights) - measured
         if self.target == "descent" and self._metric.kind == "warped":

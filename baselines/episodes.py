@@ -13,6 +13,7 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
+from threadpoolctl import threadpool_limits
 
 from baselines.adaptive_coverage import AdaptiveCoveragePolicy, CoverageController, EstimatedCentroids
 from baselines.backstepping import theta_of
@@ -22,7 +23,7 @@ from flowcov_env import FlowCoverageEnv, SimulationError
 
 FloatArray = NDArray[np.float64]
 
-__all__ = ["POLICY_FACTORIES", "EpisodeRecord", "run_episode", "make_env"]
+__all__ = ["POLICY_FACTORIES", "EpisodeRecord", "run_episode", "make_env", "single_blas_thread"]
 
 #: Policy name → factory(env). The order is the table's.
 POLICY_FACTORIES: dict[str, Callable[[FlowCoverageEnv], Policy]] = {
@@ -33,6 +34,15 @@ POLICY_FACTORIES: dict[str, Callable[[FlowCoverageEnv], Policy]] = {
     "drift": lambda env: ZeroThrustPolicy(),
     "random": lambda env: RandomPolicy(),
 }
+
+
+def single_blas_thread() -> None:
+    """Limit BLAS to one thread in this process (the initializer of every worker pool here).
+
+    The controllers' matrices are small (8 × 4096 at most), and OpenBLAS's threads spinning against the
+    other workers, or anything else on the machine, made an episode up to 100× slower than one thread.
+    """
+    threadpool_limits(limits=1, user_api="blas")
 
 
 @dataclass

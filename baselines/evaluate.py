@@ -195,9 +195,10 @@ def evaluate(scenario: str, seeds: list[int], out: Path, policies: list[str], ov
     """Run everything and write the outputs; returns the table rows."""
     from tqdm import tqdm
 
-    from baselines.episodes import make_env
+    from baselines.episodes import make_env, single_blas_thread
     from baselines.references import reference_task
 
+    single_blas_thread()
     out.mkdir(parents=True, exist_ok=True)
     figure_seed = seeds[0]
     jobs = [(scenario, overrides, policy, seed, seed == figure_seed, frame_every if policy == "adaptive" else 0)
@@ -205,7 +206,7 @@ def evaluate(scenario: str, seeds: list[int], out: Path, policies: list[str], ov
     records: list[Any] = []
     started = time.perf_counter()
     bar = tqdm(total=len(jobs), desc=f"{scenario}: episodes", disable=not progress, unit="ep")
-    with ProcessPoolExecutor(max_workers=workers) as pool:
+    with ProcessPoolExecutor(max_workers=workers, initializer=single_blas_thread) as pool:
         futures = [pool.submit(_run, job) for job in jobs]
         for future in as_completed(futures):
             records.append(future.result())
@@ -235,7 +236,7 @@ def evaluate(scenario: str, seeds: list[int], out: Path, policies: list[str], ov
                 warm.setdefault(final_key, []).append(r.final_positions)
     bar = tqdm(total=len(tasks), desc=f"{scenario}: H_CVT references", disable=not progress, unit="ref")
     solved: dict[str, Any] = {}
-    with ProcessPoolExecutor(max_workers=workers) as pool:
+    with ProcessPoolExecutor(max_workers=workers, initializer=single_blas_thread) as pool:
         futures = {}
         for key, task in tasks.items():
             starts = np.stack(warm[key]) if key in warm else None
@@ -308,9 +309,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--max-cycles", type=int, default=None, help="override the episode length (decisions)")
     parser.add_argument("--override", default="{}", help="JSON of extra scenario overrides, e.g. '{\"grid_cells\": 48}'")
     parser.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1), help="worker processes (default 2)")
-    parser.add_argument("--reference-samples", type=int, default=3, help="times at which H_CVT(t) is computed")
-    parser.add_argument("--restarts", type=int, default=8, help="random Lloyd restarts per reference (plus warm starts)")
-    parser.add_argument("--iterations", type=int, default=80, help="Lloyd iterations per restart at most")
+    parser.add_argument("--reference-samples", type=int, default=9, help="times at which H_CVT(t) is computed")
+    parser.add_argument("--restarts", type=int, default=16, help="random Lloyd restarts per reference (plus warm starts)")
+    parser.add_argument("--iterations", type=int, default=100, help="Lloyd iterations per restart at most")
     parser.add_argument("--frame-every", type=int, default=None, help="decisions between animation frames")
     parser.add_argument("--no-animation", action="store_true", help="skip the GIF")
     parser.add_argument("--quick", action="store_true", help="a few decisions, 2 seeds, tiny references (tests)")

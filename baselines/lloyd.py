@@ -10,8 +10,8 @@ code) with the vessel's *known* nominal parameters (Θ̂ fixed, no adaptation) a
 target is the centroid, nothing else).
 
 :func:`best_cvt` is the static reference: Lloyd's iteration p ← C(p) on the grid with many random restarts
-(vectorised over a leading batch axis with the project's :func:`flowcov_env.metric.travel_cost` and
-:func:`flowcov_env.partition.cell_statistics`), the best centroidal configuration found and its cost
+(vectorised over a leading batch axis with the env's partition,
+:func:`flowcov_env.fastpath.partition_statistics`), the best centroidal configuration found and its cost
 H_CVT for the given density and metric, no dynamics. For the warped metric the centroid of a warped cell
 is the paper's heuristic target, not a stationary point of H (MODEL, last erratum); :func:`refine_cost`
 descends H itself from a configuration (the generalised Lloyd step p_i ← p_i − ∇_{p_i}H / 2M_i, which is
@@ -20,6 +20,7 @@ Lloyd's step in the Euclidean case) so the two can be compared.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -35,6 +36,7 @@ from baselines.adaptive_coverage import (
     preset_for,
 )
 from flowcov_env.currents import CurrentField
+from flowcov_env.fastpath import partition_statistics
 from flowcov_env.metric import MetricConfig, travel_cost
 from flowcov_env.partition import Grid, cell_statistics
 
@@ -102,12 +104,21 @@ def lloyd_step(
     current: CurrentField,
     current_state: FloatArray,
     t: float,
-    points: FloatArray | None = None,
+    speed_bound: float = math.inf,
 ) -> tuple[FloatArray, FloatArray]:
-    """One Lloyd step on a batch (*batch, n, 2): the centroids of the cells, and H before the step (*batch,)."""
-    points = grid.points if points is None else points
-    stats = cell_statistics(_costs(positions, points, metric, current, current_state, t), density, points,
-                            grid.cell_area, positions)
+    """One Lloyd step on (n, 2) or a batch (B, n, 2): the centroids of the cells, and H before the step.
+
+    The partition is the env's (:func:`flowcov_env.fastpath.partition_statistics`: its kernel, or the numpy
+    reference without numba); ``speed_bound`` bounds ‖w‖ (m/s) over the trips, as the env's does.
+    """
+    positions = np.asarray(positions, dtype=np.float64)
+    if positions.ndim == 2:
+        centroids, cost = lloyd_step(positions[None], density, grid, metric, current, current_state, t, speed_bound)
+        return centroids[0], cost[0]
+    batch = positions.shape[0]
+    copies = np.ascontiguousarray(np.broadcast_to(density, (batch, density.shape[-1])), dtype=np.float64)
+    state = np.ascontiguousarray(np.broadcast_to(current_state, (batch, np.shape(current_state)[-1])))
+    stats = partition_statistics(grid, positions, copies, metric, current, state, t, speed_bound=speed_bound)
     return stats.centroids, stats.total_cost
 
 
@@ -125,6 +136,7 @@ def best_cvt(
     seed: int = 0,
     initial: FloatArray | None = None,
     batch_size: int = 32,
+    speed_bound: float = math.inf,
 ) -> CVTResult:
     """Lloyd's iteration with ``restarts`` random starts; the best centroidal configuration and H_CVT.
 
@@ -137,7 +149,8 @@ def best_cvt(
         iterations: Lloyd steps per start at most.
         tolerance: stop a batch when no generator moves more than this fraction of a grid spacing.
         initial: (k, n, 2) configurations to start from as well (warm starts), m.
-        batch_size: starts iterated together (memory ∝ batch_size · n · C).
+        batch_size: starts iterated together.
+        speed_bound: an upper bound of ‖w‖ over the trips, m/s (the env's; inf is safe, and slower).
 
     A restart's result is its fixed point (the first iterate whose largest step is below the tolerance:
     a CVT on the grid), or its last iterate if it has not converged within ``iterations``; the result is
@@ -149,7 +162,6 @@ def best_cvt(
     starts = rng.uniform([x_min, y_min], [x_max, y_max], size=(restarts, n_vessels, 2))
     if initial is not None:
         starts = np.concatenate([np.asarray(initial, dtype=np.float64).reshape(-1, n_vessels, 2), starts])
-    points = grid.points
     spacing = min((x_max - x_min) / grid.cells_x, (y_max - y_min) / grid.cells_y)
     best_costs = np.full(starts.shape[0], np.inf)
     best_positions = starts.copy()
@@ -159,7 +171,7 @@ def best_cvt(
         positions = starts[begin:begin + batch_size].copy()
         rows = slice(begin, begin + positions.shape[0])
         for iteration in range(iterations + 1):
-            centroids, cost = lloyd_step(positions, density, grid, metric, current, current_state, t, points)
+            centroids, cost = lloyd_step(positions, density, grid, metric, current, current_state, t, speed_bound)
             step = np.max(np.linalg.norm(centroids - positions, axis=-1), axis=-1)
             moving = ~converged[rows]  # a restart keeps its fixed point once it has converged
             best_costs[rows] = np.where(moving, cost, best_costs[rows])

@@ -2,7 +2,8 @@
 
 Vessel i knows its own position and the other vessels' positions relative to it (its observation), and
 the current it measures where it is. It computes the partition (5)/(10) of Q among those positions with
-:func:`flowcov_env.metric.travel_cost` and :func:`flowcov_env.partition.cell_statistics` (never a copy),
+:func:`flowcov_env.fastpath.partition_statistics` (the env's own kernel, or its numpy reference
+:func:`flowcov_env.metric.travel_cost` + :func:`flowcov_env.partition.cell_statistics`; never a copy),
 **freezing the measured current**: in the vessel's view w is uniform and constant, equal to what it
 measures now, so the travel time is the closed form of MODEL §4 and the fixed point is not needed
 (``fixed_point_iterations = 0``). The true partition (the env's) uses the current's actual time course.
@@ -18,34 +19,14 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from flowcov_env.currents import CurrentField
+from flowcov_env.currents import FrozenUniformCurrent
 from flowcov_env.metric import MetricConfig, travel_cost
-from flowcov_env.partition import CellStatistics, Grid, cell_statistics
+from flowcov_env.fastpath import partition_statistics
+from flowcov_env.partition import CellStatistics, Grid
 
 FloatArray = NDArray[np.float64]
 
 __all__ = ["FrozenUniformCurrent", "LocalView", "view_positions", "local_partition", "boundary_weights", "descent_targets"]
-
-
-@dataclass(frozen=True)
-class FrozenUniformCurrent(CurrentField):
-    """A uniform current held at a measured value; its state ``(*batch, 2)`` *is* w in m/s.
-
-    One instance serves a batch of vessels that each measured a different w: the batch axis of the state
-    is the view axis of :func:`local_partition`.
-    """
-
-    def uniform_velocity(self, state: FloatArray, t: FloatArray | float) -> FloatArray:
-        return np.asarray(state, dtype=np.float64)
-
-    def displacement(self, state: FloatArray, t: FloatArray | float, durations: FloatArray) -> FloatArray:
-        durations = np.asarray(durations, dtype=np.float64)
-        w = np.asarray(state, dtype=np.float64)
-        w = w.reshape(w.shape[:-1] + (1,) * (durations.ndim - (w.ndim - 1)) + (2,))
-        return durations[..., None] * w
-
-    def max_speed(self, horizon: float) -> float:
-        return float("inf")  # unknown a priori; never used by the partition
 
 
 FROZEN_CURRENT = FrozenUniformCurrent()
@@ -63,7 +44,6 @@ class LocalView:
         own_mask: (n, C) grid points of vessel i's own cell in its view.
         mass: (n,) M̂_i = ∫_{W_i} φ̂_i dq (17).
         centroid: (n, 2) Ĉ_i (17), m.
-        costs: (n, n, C) each view's travel costs f(p_k, q), m² (to redo the statistics with a new φ̂).
     """
 
     positions: FloatArray
@@ -71,7 +51,6 @@ class LocalView:
     own_mask: NDArray[np.bool_]
     mass: FloatArray
     centroid: FloatArray
-    costs: FloatArray
 
 
 def view_positions(own: FloatArray, neighbours: FloatArray) -> FloatArray:
@@ -85,7 +64,6 @@ def local_partition(
     metric: MetricConfig,
     grid: Grid,
     density: FloatArray,
-    points: FloatArray | None = None,
 ) -> LocalView:
     """Each vessel's cell in its own view.
 
@@ -95,19 +73,17 @@ def local_partition(
         metric: the scenario's metric (its kind and U); the fixed point is switched off (w frozen).
         grid: the quadrature grid.
         density: (n, C) each vessel's density on the grid (its estimate φ̂_i, or the truth broadcast).
-        points: the grid's points (C, 2), if already at hand.
     """
-    points = grid.points if points is None else points
     frozen = MetricConfig(kind=metric.kind, speed=metric.speed, fixed_point_iterations=0)
-    costs = travel_cost(positions, points, frozen, FROZEN_CURRENT, np.asarray(measured_current, dtype=np.float64), 0.0)
-    stats = cell_statistics(costs, density, points, grid.cell_area, positions)
+    velocity = np.ascontiguousarray(measured_current, dtype=np.float64).reshape(-1, 2)
+    stats = partition_statistics(grid, positions, np.ascontiguousarray(density, dtype=np.float64), frozen,
+                                 FROZEN_CURRENT, velocity, 0.0)
     return LocalView(
         positions=positions,
         stats=stats,
         own_mask=stats.labels == 0,
         mass=stats.masses[:, 0],
         centroid=stats.centroids[:, 0, :],
-        costs=costs,
     )
 
 

@@ -75,8 +75,10 @@ def solve_reference(task: ReferenceTask, restarts: int, iterations: int, warm_st
                     seed: int = 0, refine: bool = True) -> ReferenceResult:
     """best_cvt with ``restarts`` random and the given warm starts, then refine_cost from the best."""
     metric = task.config.metric
+    speed_bound = task.current.max_speed(2.0 * task.config.episode_duration + task.t)  # the env's bound
     result = best_cvt(task.density, task.grid, task.n_vessels, metric, task.current, task.current_state, task.t,
-                      restarts=restarts, iterations=iterations, seed=seed, initial=warm_starts, batch_size=16)
+                      restarts=restarts, iterations=iterations, seed=seed, initial=warm_starts, batch_size=16,
+                      speed_bound=speed_bound)
     refined = result.cost
     if refine and metric.kind == "warped":
         _, refined = refine_cost(result.positions, task.density, task.grid, metric, task.current, task.current_state,

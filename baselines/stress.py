@@ -1,14 +1,11 @@
 """Stress test of the paper's controller: many seeds (random starts anywhere in Q), no NaN, no inf, no divergence.
 
-    python -m baselines.stress --seeds 200 --out outputs/stress
+    python -m baselines.stress --seeds 200 --out outputs/stress    # 4 × 200 full episodes, ~40 min on 2 cores
     python -m baselines.stress --scenarios still_water --seeds 5 --max-cycles 40   # a smoke run
 
 Every episode runs the adaptive controller with ``on_numerical_failure="raise"`` and the evaluation's
-scenario overrides (:data:`baselines.evaluate.EVALUATION_OVERRIDES`). Episodes are **shorter** than the
-presets' by default (:data:`STRESS_CYCLES`: the first 40 s of a default-type episode, in which the
-vessels turn from random headings, saturate and accelerate towards their cells and Θ̂ and â move
-most; the first 60 s of zuo2016), to fit 4 × 200 seeds on 2 shared cores. Full-length episodes of the
-same controller are the evaluation's (no failure there either, see its ``failures`` column). An episode passes when
+scenario overrides (:data:`baselines.evaluate.EVALUATION_OVERRIDES`), full length by default (the
+presets' episodes: 400 decisions, 2000 for zuo2016; ``--max-cycles`` shortens them). An episode passes when
 
 * no exception is raised (the env raises on a non-finite or diverging state, |u|, |v| > 50 × the
   full-thrust speed, and refuses NaN/inf actions),
@@ -32,20 +29,19 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["STRESS_CYCLES", "stress_episode", "main"]
+__all__ = ["stress_episode", "main"]
 
-#: Decisions per stress episode, per scenario.
-STRESS_CYCLES = {"default": 40, "still_water": 40, "gauss_markov": 40, "zuo2016": 60}
-
-
-def stress_episode(scenario: str, seed: int, max_cycles: int) -> dict[str, Any]:
-    """One episode of the adaptive controller; the checks of the module docstring as a dict."""
+def stress_episode(scenario: str, seed: int, max_cycles: int | None = None) -> dict[str, Any]:
+    """One episode of the adaptive controller (``max_cycles`` decisions, None: the scenario's own); the
+    checks of the module docstring as a dict."""
     from baselines.adaptive_coverage import AdaptiveCoveragePolicy
     from baselines.evaluate import EVALUATION_OVERRIDES
     from flowcov_env import FlowCoverageEnv
 
     started = time.perf_counter()
-    overrides = {**EVALUATION_OVERRIDES.get(scenario, {}), "max_cycles": max_cycles, "on_numerical_failure": "raise"}
+    overrides = {**EVALUATION_OVERRIDES.get(scenario, {}), "on_numerical_failure": "raise"}
+    if max_cycles is not None:
+        overrides["max_cycles"] = max_cycles
     env = FlowCoverageEnv(scenario=scenario, **overrides)
     policy = AdaptiveCoveragePolicy(env)
     observations, _ = env.reset(seed=seed)
@@ -99,18 +95,20 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--scenarios", default="still_water,default,gauss_markov,zuo2016")
     parser.add_argument("--seeds", type=int, default=200)
     parser.add_argument("--first-seed", type=int, default=1000, help="seeds first-seed … (default 1000, apart from the evaluation's)")
-    parser.add_argument("--max-cycles", type=int, default=None, help="decisions per episode (default: STRESS_CYCLES)")
+    parser.add_argument("--max-cycles", type=int, default=None, help="decisions per episode (default: the scenario's)")
     parser.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1))
     parser.add_argument("--out", type=Path, default=Path("outputs/stress"))
     args = parser.parse_args(argv)
     from tqdm import tqdm
 
+    from baselines.episodes import single_blas_thread
+
     scenarios = [s.strip() for s in args.scenarios.split(",") if s.strip()]
-    jobs = [(s, seed, args.max_cycles or STRESS_CYCLES.get(s, 120)) for s in scenarios
+    jobs = [(s, seed, args.max_cycles) for s in scenarios
             for seed in range(args.first_seed, args.first_seed + args.seeds)]
     rows = []
     started = time.perf_counter()
-    with ProcessPoolExecutor(max_workers=args.workers) as pool:
+    with ProcessPoolExecutor(max_workers=args.workers, initializer=single_blas_thread) as pool:
         futures = [pool.submit(_run, job) for job in jobs]
         for future in tqdm(as_completed(futures), total=len(futures), desc="stress", unit="ep"):
             rows.append(future.result())

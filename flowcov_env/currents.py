@@ -32,6 +32,7 @@ __all__ = [
     "ExponentialCurrent",
     "RotaryTidalCurrent",
     "GaussMarkovCurrent",
+    "FrozenUniformCurrent",
     "FIG2_CURRENT",
     "ZUO2016_CURRENT",
 ]
@@ -107,6 +108,29 @@ class ConstantCurrent(CurrentField):
 
     def max_speed(self, horizon: float) -> float:
         return float(math.hypot(*self.velocity_xy))
+
+
+@dataclass(frozen=True)
+class FrozenUniformCurrent(CurrentField):
+    """A uniform current held at a measured value; its state ``(*batch, 2)`` *is* w in m/s.
+
+    One instance serves a batch that each measured a different w (a vessel's own view of the partition,
+    :mod:`baselines.local_cells`): D(T) = T·w, so the warped travel time is the closed form of MODEL §4.
+    """
+
+    mean_is_present = True
+
+    def uniform_velocity(self, state: FloatArray, t: FloatArray | float) -> FloatArray:
+        return np.asarray(state, dtype=np.float64)
+
+    def displacement(self, state: FloatArray, t: FloatArray | float, durations: FloatArray) -> FloatArray:
+        durations = np.asarray(durations, dtype=np.float64)
+        w = np.asarray(state, dtype=np.float64)
+        w = w.reshape(w.shape[:-1] + (1,) * (durations.ndim - (w.ndim - 1)) + (2,))
+        return durations[..., None] * w
+
+    def max_speed(self, horizon: float) -> float:
+        return math.inf  # whatever was measured; not known in advance
 
 
 @dataclass(frozen=True)

@@ -249,8 +249,9 @@ class FastPartition:
         w0_norm = np.sqrt(w0[:, 0] ** 2 + w0[:, 1] ** 2)
         bound = np.maximum(self.speed_bound, w0_norm)
         delta = np.full(batch, step)
-        if self.iterations == 0:
-            up, dn = _bands(speed, w0_norm, np.zeros((batch, 0)), bound)
+        if self.iterations == 0:  # T is the frozen-current time itself: the bands are the rounding margin only
+            up = np.full((batch, 1), 1.0 + kernels.BOUND_MARGIN)
+            dn = np.full((batch, 1), 1.0 - kernels.BOUND_MARGIN)
             return _Tables(w0, np.zeros((batch, 1, 2, _NC)), np.zeros((batch, 1), np.bool_), np.zeros(batch, np.int64),
                            delta, up, dn, 0)
         centres = (np.arange(n_panels) + 1.0) * step

@@ -189,6 +189,37 @@ def test_local_cell_with_the_true_current_is_the_env_cell():
         np.testing.assert_allclose(view.centroid[i], stats.centroids[i], atol=0.05)
 
 
+@pytest.mark.parametrize("kind", ["warped", "euclidean"])
+def test_local_views_from_the_kernel_equal_the_numpy_reference(kind):
+    """Every vessel's view (its own measured current, its own estimate) through the kernel, against
+    travel_cost + cell_statistics with the current frozen at the measured values."""
+    from flowcov_env.currents import FrozenUniformCurrent
+    from flowcov_env.metric import travel_cost
+    from flowcov_env.partition import cell_statistics
+
+    grid = Grid(REGION, 48, 48)
+    rng = np.random.default_rng(5)
+    n = 6
+    own = rng.uniform(0, 60, (n, 2))
+    positions = np.stack([np.roll(own, -i, axis=0) for i in range(n)])
+    measured = rng.uniform(-0.4, 0.4, (n, 2))
+    measured[0] = (1.2, 0.0)  # faster than U = 1 m/s: points against the flow are unreachable
+    centres, sigmas = _basis()
+    density = np.stack([mixture_density(grid.points, centres, sigmas, rng.uniform(0.2, 1.0, 9)) for _ in range(n)])
+    metric = MetricConfig(kind=kind, speed=1.0, fixed_point_iterations=3)
+    view = local_partition(positions, measured, metric, grid, density)
+    frozen = MetricConfig(kind=kind, speed=1.0, fixed_point_iterations=0)
+    reference = cell_statistics(travel_cost(positions, grid.points, frozen, FrozenUniformCurrent(), measured, 0.0),
+                                density, grid.points, grid.cell_area, positions)
+    np.testing.assert_array_equal(view.stats.labels, reference.labels)
+    np.testing.assert_allclose(view.stats.masses, reference.masses, rtol=1e-10)
+    np.testing.assert_allclose(view.stats.centroids, reference.centroids, rtol=1e-10, atol=1e-9)
+    np.testing.assert_allclose(view.stats.cell_costs, reference.cell_costs, rtol=1e-9)
+    np.testing.assert_allclose(view.stats.unreachable_mass, reference.unreachable_mass, rtol=1e-9, atol=1e-12)
+    if kind == "warped":
+        assert reference.unreachable_mass[0] > 0
+
+
 @pytest.mark.parametrize("factory", [AdaptiveCoveragePolicy, ClairvoyantLloydPolicy])
 def test_policies_satisfy_the_interface_and_act_finitely(factory):
     env = FlowCoverageEnv(scenario="default", max_cycles=20, grid_cells=32)
