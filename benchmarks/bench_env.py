@@ -8,7 +8,8 @@ window; resets inside the window count against throughput):
   :func:`benchmarks.peers.measure_parallel_env`, exactly as MPE2 is measured;
 * the batched env, :class:`flowcov_env.batched.BatchedFlowCoverageEnv`, B = 1, 64, 1024 copies on 32² and
   64² grids (automatic resets inside the window), default (warped metric) scenario, plus ``still_water``
-  (Euclidean metric) at 1024 copies × 32²;
+  (Euclidean metric) at 1024 copies × 32²; both again at 1024 × 32² with the copies spread over every core
+  (``parallel=True``: numba threads), as VMAS's torch spreads its work;
 * the peers: PettingZoo MPE2 ``simple_spread_v4`` (N = 8) and VMAS ``simple_spread`` (8 agents, 1,024
   envs, CPU), skipped with a note when not installed (``pip install mpe2 vmas``);
 * how the step time grows with the vessels (4, 8, 16, 32 at 64²) and with the grid (32², 64², 128² at
@@ -26,7 +27,16 @@ import sys
 import time
 from typing import Any
 
-__all__ = ["bench_single", "bench_batched", "main"]
+__all__ = ["bench_single", "bench_batched", "main", "numba_threads"]
+
+
+def numba_threads() -> int:
+    """Threads numba's parallel kernels use (1 without numba)."""
+    try:
+        import numba
+    except ImportError:
+        return 1
+    return int(numba.config.NUMBA_NUM_THREADS)
 
 
 def bench_single(seconds: float = 3.0, seed: int = 0, scenario: str = "default", grid_cells: int = 64,
@@ -147,6 +157,15 @@ def main(argv: list[str] | None = None) -> int:
             batched[(b, grid)] = measure("flowcov", "bench_batched", num_envs=b, grid_cells=grid)
     # the Euclidean metric (still water) beside the warped default, at the size of the VMAS target
     still = measure("flowcov", "bench_batched", num_envs=batches[-1], grid_cells=32, scenario="still_water")
+    # every core, as VMAS's torch uses them: the copies spread over numba's threads
+    threads = numba_threads()
+    threaded = still_threaded = None
+    if threads > 1:
+        threaded = measure("flowcov", "bench_batched", num_envs=batches[-1], grid_cells=32, parallel=True,
+                           name=f"flowcov batched (B={batches[-1]}, default, 32², {threads} threads)")
+        still_threaded = measure("flowcov", "bench_batched", num_envs=batches[-1], grid_cells=32, parallel=True,
+                                 scenario="still_water",
+                                 name=f"flowcov batched (B={batches[-1]}, still_water, 32², {threads} threads)")
     mpe = vmas = None
     if not args.no_peers:
         mpe = measure("peer", "bench_mpe2_simple_spread", n_agents=8)
@@ -195,6 +214,10 @@ def main(argv: list[str] | None = None) -> int:
     if vmas and still:
         targets.append(f"batched {still.batch:,} × 8 at 32², still_water (Euclidean) / VMAS = "
                        f"{still.agent_steps_per_s / vmas.agent_steps_per_s:.2f}× agent-steps/s")
+    for label, r in (("default (warped)", threaded), ("still_water (Euclidean)", still_threaded)):
+        if vmas and r:
+            targets.append(f"batched {r.batch:,} × 8 at 32², {label}, {threads} threads / VMAS = "
+                           f"{r.agent_steps_per_s / vmas.agent_steps_per_s:.2f}× agent-steps/s")
     print()
     for line in targets:
         print(f"- {line}")
