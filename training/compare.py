@@ -309,9 +309,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> Path:
+    from baselines.episodes import single_blas_thread
     from baselines.evaluate import EVALUATION_OVERRIDES, write_tables
 
     args = build_parser().parse_args(argv)
+    single_blas_thread()  # the episodes run in this process: small matrices, and BLAS threads only contend
     runs = [Path(r) for r in args.runs]
     if not runs and (args.scenario is None or args.out is None):
         raise SystemExit("without RUN_DIR (baselines only, e.g. to fill --cache) give --scenario and --out")
