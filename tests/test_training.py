@@ -18,7 +18,8 @@ from stable_baselines3.common.utils import obs_as_tensor
 
 from flowcov_env import parallel_env
 from training import compare, train
-from training.envs import batched_available, linear_surge, make_vec_env, resolve_scenario, scenario_to_data
+from training.envs import (WaypointConfig, WaypointGeometry, batched_available, linear_surge, make_vec_env, resolve_scenario,
+                           scenario_to_data, waypoint_guidance, waypoint_targets)
 from training.policies import SB3Policy
 
 pytestmark = pytest.mark.filterwarnings("ignore:rich is experimental")
@@ -56,7 +57,7 @@ def test_smoke_train_resume_compare(tmp_path: Path) -> None:
     assert _train(tmp_path, "--no-progress-bar", timesteps=512).name == "still_water_2"  # numbered folders
 
     policy = SB3Policy.load(run_dir)
-    assert policy.action_transform == "linear_surge"  # the still_water entry of ppo.yml
+    assert policy.waypoint == WaypointConfig(hold=10, reach=10.0)  # the still_water entry of ppo.yml
     env = policy.make_env("still_water", grid_cells=16, max_cycles=20)
     observations, _ = env.reset(seed=0)
     actions = policy.act(observations)
@@ -173,3 +174,70 @@ def test_linear_surge_has_one_slope_through_zero() -> None:
     np.testing.assert_array_equal(a[:, 1], b[:, 1])
     speed = np.where(a[:, 0] < 0, 0.25, 1.0) * a[:, 0]  # the env's velocity-mode surge scaling
     np.testing.assert_allclose(speed[1:], b[1:, 0])  # u* ∝ b₀ on [-1/4, 1]
+
+
+def _observation(x: float, y: float, heading: float) -> np.ndarray:
+    """A still_water observation row with only position (Q mapped to [-1, 1]²) and heading filled in."""
+    obs = np.zeros(25, dtype=np.float32)
+    obs[0:4] = [(x - 30.0) / 30.0, (y - 30.0) / 30.0, np.cos(heading), np.sin(heading)]
+    return obs
+
+
+def test_waypoint_guidance_holds_at_zero_and_steers_by_line_of_sight() -> None:
+    geometry = WaypointGeometry.from_config(resolve_scenario("still_water"))
+    assert geometry.centre == (30.0, 30.0) and geometry.half_extent == (30.0, 30.0)
+    config = WaypointConfig()
+    obs = np.stack([_observation(10.0, 20.0, 0.0)] * 4)
+    outputs = np.array([[0.0, 0.0], [1.0, 0.0], [-1.0, 0.0], [0.0, 0.5]])
+    targets = waypoint_targets(outputs, obs, geometry, config)
+    np.testing.assert_allclose(targets, [[10, 20], [20, 20], [0, 20], [10, 25]], atol=1e-5)
+    actions = waypoint_guidance(targets, obs, geometry, config)
+    np.testing.assert_array_equal(actions[0], [0.0, 0.0])  # output 0: hold still
+    np.testing.assert_allclose(actions[1], [0.6 / 1.2, 0.0], atol=1e-6)  # ahead, 10 m: cruise speed, no turn
+    np.testing.assert_allclose(np.abs(actions[2]), [0.0, 1.0], atol=1e-6)  # behind: turn in place (|e| = π, clipped)
+    np.testing.assert_allclose(actions[3], [0.0, 1.0], atol=1e-6)  # abeam to port: cos e = 0, turn left
+    near = waypoint_targets(np.array([[0.06, 0.0]]), obs[:1], geometry, config)  # 0.6 m: inside the ramp
+    assert 0.0 < waypoint_guidance(near, obs[:1], geometry, config)[0, 0] < 0.1 * 0.6 / 1.2
+    with pytest.raises(ValueError, match="unknown waypoint keys"):
+        WaypointConfig.from_data({"hold": 5, "horizon": 3})
+    with pytest.raises(ValueError, match="hold"):
+        WaypointConfig(hold=0)
+    with pytest.raises(ValueError, match="no action_transform"):
+        make_vec_env("still_water", {"action_mode": "velocity", "grid_cells": 16}, waypoint={}, action_transform="linear_surge")
+
+
+def test_waypoint_vec_env_holds_each_decision_and_matches_the_policy(tmp_path: Path) -> None:
+    kwargs = {"action_mode": "velocity", "grid_cells": 16, "max_cycles": 20}
+    venv = make_vec_env("still_water", kwargs, n_envs=1, seed=0, waypoint={"hold": 5})
+    try:
+        obs = venv.reset()
+        for k in range(4):  # 20 env decisions = 4 policy decisions of 5
+            previous = obs
+            obs, rewards, dones, infos = venv.step(np.zeros((8, 2), dtype=np.float32))
+            assert dones.all() == (k == 3)
+        terminal = np.stack([i["terminal_observation"] for i in infos])
+        np.testing.assert_allclose(terminal[:, 0:4], previous[:, 0:4], atol=1e-6)  # output 0 holds still (at rest)
+        assert np.allclose(terminal[:, -1], 1.0) and np.allclose(previous[:, -1], 15 / 20)  # time feature
+    finally:
+        venv.close()
+
+    run_dir = _train(tmp_path, "waypoint={hold: 5}", "--no-progress-bar", timesteps=256)
+    policy = SB3Policy.load(run_dir)
+    assert policy.waypoint.hold == 5
+    calls = []
+    predict = policy.model.predict
+    policy.model.predict = lambda *a, **k: calls.append(1) or predict(*a, **k)
+    env = policy.make_env("still_water", grid_cells=16, max_cycles=20)
+    observations, _ = env.reset(seed=0)
+    policy.reset(0)
+    for _ in range(10):
+        observations, *_ = env.step(policy.act(observations))
+    assert len(calls) == 2  # one network decision per hold
+    venv = make_vec_env("still_water", kwargs, n_envs=1, seed=0, waypoint={"hold": 5})
+    try:  # the same two decisions through the training wrapper reach the same state
+        obs = venv.reset()
+        for _ in range(2):
+            obs, *_ = venv.step(predict(obs, deterministic=True)[0])
+    finally:
+        venv.close()
+    np.testing.assert_allclose(obs, np.stack([observations[a] for a in env.possible_agents]), atol=1e-5)

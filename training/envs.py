@@ -14,6 +14,9 @@ seeding and the monitor wrapping are decided in one place:
 * ``action_transform``: an optional fixed map from the network's output to the env's action
   (:data:`ACTION_TRANSFORMS`), part of the policy, applied by :class:`ActionTransformVecEnv` in training and by
   :class:`training.policies.SB3Policy` at evaluation.
+* ``waypoint``: optional waypoint actions (:class:`WaypointConfig`): the network's output is a displacement in
+  Q's frame, held as a fixed waypoint for ``hold`` env decisions while a line-of-sight law steers to it
+  (:class:`WaypointVecEnv` in training, :class:`training.policies.SB3Policy` at evaluation).
 * ``scenario_to_data(config)`` is the resolved :class:`~flowcov_env.ScenarioConfig` as YAML-safe plain
   data (the current carries its ``kind`` so the mapping can be fed back as overrides).
 """
@@ -22,6 +25,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import math
 import importlib
 import importlib.util
 from typing import Any
@@ -33,7 +37,8 @@ from flowcov_env import ScenarioConfig, make_scenario, parallel_env
 from flowcov_env.scenarios import CURRENT_KINDS
 from training.sb3_adaptor import ParallelEnvVecEnv, SubprocParallelEnvVecEnv
 
-__all__ = ["ACTION_TRANSFORMS", "ActionTransformVecEnv", "REWARD_TRANSFORMS", "RewardTransformVecEnv", "VEC_ENV_KINDS", "batched_available", "make_env", "make_vec_env", "resolve_scenario", "scenario_to_data"]
+__all__ = ["ACTION_TRANSFORMS", "ActionTransformVecEnv", "WaypointConfig", "WaypointGeometry", "WaypointVecEnv",
+           "waypoint_targets", "waypoint_guidance", "REWARD_TRANSFORMS", "RewardTransformVecEnv", "VEC_ENV_KINDS", "batched_available", "make_env", "make_vec_env", "resolve_scenario", "scenario_to_data"]
 
 #: Transports accepted by :func:`make_vec_env`.
 VEC_ENV_KINDS = ("dummy", "subproc", "batched")
@@ -100,6 +105,146 @@ class ActionTransformVecEnv(VecEnvWrapper):
         return obs
 
 
+@dataclasses.dataclass(frozen=True)
+class WaypointConfig:
+    """Waypoint actions (``waypoint`` in the hyperparameters): one policy decision sets a waypoint for ``hold`` env
+    decisions.
+
+    The network's output b ∈ [−1, 1]² is a displacement in Q's frame, so the waypoint is w = p₀ + ``reach``·b (p₀
+    the vessel's position when the policy decides); b = 0 means "stay where you are". At every env decision of
+    the hold, :func:`waypoint_guidance` (line of sight, like the paper's guidance stage) turns w into velocity-mode
+    set-points from the vessel's current position and heading, so one policy decision has a visible effect on H
+    (a sluggish vessel moves centimetres in one 1 s decision) and the exploration noise is held for ``hold`` s.
+
+    Attributes:
+        hold: env decisions per policy decision (≥ 1); the env's own decision period is unchanged.
+        reach: displacement at |b| = 1 per axis, m.
+        speed_gain: u* = min(speed_gain·|w − p|, speed_max)·max(cos e, 0), 1/s (e the bearing error).
+        speed_max: cruise speed bound, m/s.
+        yaw_gain: r* = yaw_gain·e (within the env's yaw-rate bound), 1/s.
+        arrival_radius: no set-point within this distance of w, full set-points beyond twice it (linear ramp), m.
+    """
+
+    hold: int = 10
+    reach: float = 10.0
+    speed_gain: float = 0.1
+    speed_max: float = 0.6
+    yaw_gain: float = 1.0
+    arrival_radius: float = 0.5
+
+    def __post_init__(self) -> None:
+        if int(self.hold) != self.hold or self.hold < 1:
+            raise ValueError(f"waypoint.hold must be an integer ≥ 1, got {self.hold!r}")
+        for name in ("reach", "speed_gain", "speed_max", "yaw_gain", "arrival_radius"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"waypoint.{name} must be > 0, got {getattr(self, name)!r}")
+
+    @classmethod
+    def from_data(cls, data: dict[str, Any] | None) -> WaypointConfig:
+        """From the hyperparameters' plain mapping (``{}`` or ``None``: the defaults); refuses unknown keys."""
+        data = dict(data or {})
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(data) - known)
+        if unknown:
+            raise ValueError(f"unknown waypoint keys {unknown}; known: {sorted(known)}")
+        return cls(**data)
+
+
+@dataclasses.dataclass(frozen=True)
+class WaypointGeometry:
+    """What :func:`waypoint_guidance` needs of the scenario: Q's centre and half-sides (m, to read the observed
+    position in metres) and the velocity-mode set-point scales (m/s and rad/s at action 1)."""
+
+    centre: tuple[float, float]
+    half_extent: tuple[float, float]
+    speed_setpoint_max: float
+    yaw_rate_setpoint_max: float
+
+    @classmethod
+    def from_region(cls, region: Any, speed_setpoint_max: float, yaw_rate_setpoint_max: float) -> WaypointGeometry:
+        """From ``region = (x0, x1, y0, y1)`` and the scenario's set-point scales."""
+        x0, x1, y0, y1 = (float(v) for v in region)
+        return cls(((x0 + x1) / 2, (y0 + y1) / 2), ((x1 - x0) / 2, (y1 - y0) / 2), float(speed_setpoint_max),
+                   float(yaw_rate_setpoint_max))
+
+    @classmethod
+    def from_config(cls, config: Any) -> WaypointGeometry:
+        """From a ``ScenarioConfig`` or its plain data (``config.yml["env_config"]``)."""
+        get = config.get if isinstance(config, dict) else functools.partial(getattr, config)
+        return cls.from_region(get("region"), get("speed_setpoint_max"), get("yaw_rate_setpoint_max"))
+
+    def positions(self, observations: np.ndarray) -> np.ndarray:
+        """The vessels' positions in metres from their observations (slice 0:2, Q mapped to [−1, 1]²)."""
+        obs = np.asarray(observations, dtype=np.float64)
+        return np.asarray(self.centre) + obs[..., 0:2] * np.asarray(self.half_extent)
+
+
+def waypoint_targets(outputs: np.ndarray, observations: np.ndarray, geometry: WaypointGeometry,
+                     config: WaypointConfig) -> np.ndarray:
+    """Waypoints w = p + reach·clip(b, −1, 1) in metres, (..., 2), from the network's outputs b and the observations."""
+    b = np.clip(np.asarray(outputs, dtype=np.float64), -1.0, 1.0)
+    return geometry.positions(observations) + config.reach * b
+
+
+def waypoint_guidance(targets: np.ndarray, observations: np.ndarray, geometry: WaypointGeometry,
+                      config: WaypointConfig) -> np.ndarray:
+    """Velocity-mode actions (a₀, a₁) steering each vessel to its waypoint, from its observed position and heading.
+
+    With d = w − p, the bearing error e = wrap(atan2(d) − ψ) and the ramp g = clip(|d|/arrival_radius − 1, 0, 1):
+    u* = g·min(speed_gain·|d|, speed_max)·max(cos e, 0) (ahead only: it turns before it runs, and u* = 0 brakes),
+    r* = g·yaw_gain·e; a₀ = u*/speed_setpoint_max, a₁ = r*/yaw_rate_setpoint_max, both clipped to [−1, 1].
+    At the waypoint (g = 0) both are 0: the vessel holds still.
+    """
+    obs = np.asarray(observations, dtype=np.float64)
+    d = np.asarray(targets, dtype=np.float64) - geometry.positions(obs)
+    distance = np.hypot(d[..., 0], d[..., 1])
+    error = np.arctan2(d[..., 1], d[..., 0]) - np.arctan2(obs[..., 3], obs[..., 2])
+    error = (error + math.pi) % (2.0 * math.pi) - math.pi
+    ramp = np.clip(distance / config.arrival_radius - 1.0, 0.0, 1.0)
+    surge = ramp * np.minimum(config.speed_gain * distance, config.speed_max) * np.maximum(np.cos(error), 0.0)
+    yaw = ramp * config.yaw_gain * error
+    out = np.empty(obs.shape[:-1] + (2,), dtype=np.float32)
+    out[..., 0] = np.clip(surge / geometry.speed_setpoint_max, -1.0, 1.0)
+    out[..., 1] = np.clip(yaw / geometry.yaw_rate_setpoint_max, -1.0, 1.0)
+    return out
+
+
+class WaypointVecEnv(VecEnvWrapper):
+    """One step = one policy decision of :class:`WaypointConfig`: the actions set waypoints, then ``hold`` env
+    steps run with :func:`waypoint_guidance` recomputed from each new observation.
+
+    The reward is the mean of the env rewards over the hold (the scale of one env decision's reward), the
+    observation, dones and infos are the last env step's; the hold ends early when any row's episode ends, so
+    the next policy decision starts at the new episode's first decision.
+    """
+
+    def __init__(self, venv: VecEnv, config: WaypointConfig, geometry: WaypointGeometry) -> None:
+        super().__init__(venv)
+        self.config = config
+        self.geometry = geometry
+        self._last_obs: np.ndarray | None = None
+        self._targets: np.ndarray | None = None
+
+    def reset(self):
+        obs = self.venv.reset()
+        self._last_obs = np.array(obs, copy=True)
+        return obs
+
+    def step_async(self, actions: np.ndarray) -> None:
+        self._targets = waypoint_targets(actions, self._last_obs, self.geometry, self.config)
+
+    def step_wait(self):
+        total = np.zeros(self.num_envs, dtype=np.float64)
+        for k in range(self.config.hold):
+            self.venv.step_async(waypoint_guidance(self._targets, self._last_obs, self.geometry, self.config))
+            obs, rewards, dones, infos = self.venv.step_wait()
+            total += rewards
+            self._last_obs = np.array(obs, copy=True)
+            if np.any(dones):
+                break
+        return obs, (total / (k + 1)).astype(np.float32), dones, infos
+
+
 #: Training-only reward maps (``reward_transform`` in the hyperparameters); they never change the observation.
 REWARD_TRANSFORMS = ("none", "centroid_distance")
 
@@ -158,6 +303,7 @@ def make_vec_env(
     monitor: bool = True,
     action_transform: str | None = None,
     reward_transform: str | None = None,
+    waypoint: dict[str, Any] | None = None,
 ) -> VecEnv:
     """``n_envs`` copies of the scenario as one SB3 VecEnv (one row per vessel per copy).
 
@@ -170,9 +316,12 @@ def make_vec_env(
         monitor: wrap in ``VecMonitor`` (episode return and length per row in ``info["episode"]``).
         action_transform: a name of :data:`ACTION_TRANSFORMS` (``None`` / ``"none"``: actions pass unchanged).
         reward_transform: a name of :data:`REWARD_TRANSFORMS` (training only; ``None`` / ``"none"``: the env's reward).
+        waypoint: :class:`WaypointConfig` fields (``{}`` for the defaults; ``None``: no waypoints); the env must be
+            in velocity mode and ``action_transform`` unset. One VecEnv step is then one policy decision.
 
     Raises:
-        ValueError: unknown ``vec_env``, ``n_envs < 1``, or ``"batched"`` without ``flowcov_env.sb3_vec_env``.
+        ValueError: unknown ``vec_env``, ``n_envs < 1``, ``"batched"`` without ``flowcov_env.sb3_vec_env``, or
+            ``waypoint`` with an action transform or outside velocity mode.
     """
     if vec_env not in VEC_ENV_KINDS:
         raise ValueError(f"vec_env must be one of {VEC_ENV_KINDS}, got {vec_env!r}")
@@ -196,6 +345,11 @@ def make_vec_env(
         config = resolve_scenario(scenario, env_kwargs)
         x0, x1, y0, y1 = config.region
         venv = RewardTransformVecEnv(venv, reward_transform, float(np.sqrt((x1 - x0) * (y1 - y0) / config.n_vessels)))
+    if waypoint is not None:  # outside the reward transform: its reward is averaged over the hold
+        config = resolve_scenario(scenario, env_kwargs)
+        if action_transform not in (None, "none") or config.action_mode != "velocity":
+            raise ValueError("waypoint actions need action_mode='velocity' and no action_transform")
+        venv = WaypointVecEnv(venv, WaypointConfig.from_data(waypoint), WaypointGeometry.from_config(config))
     return VecMonitor(venv) if monitor else venv
 
 

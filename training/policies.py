@@ -44,11 +44,15 @@ class SB3Policy:
         obs_normalizer: a ``VecNormalize`` whose observation statistics are applied (if it normalises them).
         deterministic: use the mean action (default) instead of sampling.
         action_transform: the training's map network output → env action (``training.envs.ACTION_TRANSFORMS``).
+        waypoint: the training's ``waypoint`` hyperparameters (``training.envs.WaypointConfig`` fields) or ``None``:
+            then the network decides every ``hold``-th call and sets waypoints that the line-of-sight law
+            (``training.envs.waypoint_guidance``) steers to at every call, exactly as in training.
     """
 
     def __init__(self, model: BaseAlgorithm, name: str = "ppo", env_config: dict[str, Any] | None = None,
-                 obs_normalizer: Any = None, deterministic: bool = True, action_transform: str | None = None) -> None:
-        from training.envs import ACTION_TRANSFORMS
+                 obs_normalizer: Any = None, deterministic: bool = True, action_transform: str | None = None,
+                 waypoint: dict[str, Any] | None = None) -> None:
+        from training.envs import ACTION_TRANSFORMS, WaypointConfig, WaypointGeometry
 
         self.model = model
         self.action_transform = action_transform or "none"
@@ -62,6 +66,12 @@ class SB3Policy:
         extras = self.env_config.get("observation_extras") or []
         self.information = _INFORMATION + (f" + {', '.join(extras)} (privileged)" if extras else "")
         self.run_dir: Path | None = None
+        self.waypoint = WaypointConfig.from_data(waypoint) if waypoint is not None else None
+        if self.waypoint is not None:
+            self.information += f"; waypoint actions held {self.waypoint.hold} decisions (line-of-sight guidance)"
+        self._geometry = WaypointGeometry.from_config(self.env_config) if self.waypoint is not None else None
+        self._targets: np.ndarray | None = None
+        self._calls = 0
 
     @classmethod
     def load(cls, run_dir: str | Path, which: str = "final", name: str | None = None, deterministic: bool = True) -> SB3Policy:
@@ -91,8 +101,9 @@ class SB3Policy:
         if (run_dir / "vecnormalize.pkl").exists():
             with open(run_dir / "vecnormalize.pkl", "rb") as stream:
                 normalizer = pickle.load(stream)
+        hyperparams = config.get("hyperparams") or {}
         policy = cls(model, name or f"{config['algo']} {run_dir.name}", config.get("env_config"), normalizer, deterministic,
-                     (config.get("hyperparams") or {}).get("action_transform"))
+                     hyperparams.get("action_transform"), hyperparams.get("waypoint"))
         policy.run_dir = run_dir
         return policy
 
@@ -123,7 +134,8 @@ class SB3Policy:
             raise ValueError(f"{self.name}: observation shape {actual_shape} but the model expects {expected}")
 
     def reset(self, seed: int | None = None) -> None:
-        """Nothing to reset (a memoryless, deterministic policy); seeds SB3's sampling when not deterministic."""
+        """Forget the waypoints (the next call decides); seeds SB3's sampling when not deterministic."""
+        self._targets, self._calls = None, 0
         if seed is not None and not self.deterministic:
             self.model.set_random_seed(seed)
 
@@ -136,6 +148,19 @@ class SB3Policy:
         raw = batch
         if self.obs_normalizer is not None:
             batch = self.obs_normalizer.normalize_obs(batch)
+        if self.waypoint is not None:
+            return self._act_waypoint(agents, batch, raw)
         actions, _ = self.model.predict(batch, deterministic=self.deterministic)
         actions = self._transform(np.clip(np.asarray(actions, dtype=np.float32), -1.0, 1.0), raw)
+        return {agent: actions[i] for i, agent in enumerate(agents)}
+
+    def _act_waypoint(self, agents: list[str], batch: np.ndarray, raw: np.ndarray) -> Actions:
+        """Waypoint actions: a network decision every ``hold`` calls, the guidance law at every call."""
+        from training.envs import waypoint_guidance, waypoint_targets
+
+        if self._targets is None or self._calls % self.waypoint.hold == 0:
+            outputs, _ = self.model.predict(batch, deterministic=self.deterministic)
+            self._targets = waypoint_targets(outputs, raw, self._geometry, self.waypoint)
+        self._calls += 1
+        actions = waypoint_guidance(self._targets, raw, self._geometry, self.waypoint)
         return {agent: actions[i] for i, agent in enumerate(agents)}

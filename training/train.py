@@ -82,7 +82,7 @@ HYPERPARAMS_DIR = Path(__file__).resolve().parent / "hyperparams"
 
 #: Hyperparameter keys read by the train script; the rest go to the algorithm's constructor.
 TRAIN_KEYS = ("policy", "n_envs", "n_timesteps", "env_kwargs", "normalize", "eval_freq", "n_eval_envs", "save_freq",
-              "action_transform", "reward_transform")
+              "action_transform", "reward_transform", "waypoint")
 
 #: Eval env seed = training seed + this (never the training episodes).
 EVAL_SEED_OFFSET = 10_000
@@ -296,12 +296,14 @@ def train(
     kwargs = algo_kwargs(resolved)
     gamma = float(kwargs.get("gamma", 0.99))
     transform = resolved.get("action_transform")
+    waypoint = resolved.get("waypoint")
     venv = make_vec_env(scenario, env_overrides, n_copies, seed=seed, vec_env=vec_env, action_transform=transform,
-                        reward_transform=resolved.get("reward_transform"))  # the evaluation env keeps the env's reward
+                        reward_transform=resolved.get("reward_transform"),  # the evaluation env keeps the env's reward
+                        waypoint=waypoint)
     eval_seed = seed + EVAL_SEED_OFFSET
     n_eval_copies = int(resolved.get("n_eval_envs", 1))
     eval_env = make_vec_env(scenario, env_overrides, n_eval_copies, seed=eval_seed, vec_env="dummy",
-                            action_transform=transform)
+                            action_transform=transform, waypoint=waypoint)
     if resolved.get("reward_transform") not in (None, "none"):
         # same wrapper depth as the training env (SB3's sync_envs_normalization walks both), the env's own reward
         eval_env = VecMonitor(RewardTransformVecEnv(eval_env.venv, "none", 1.0))

@@ -8,6 +8,9 @@
 # Keys consumed by the train script (everything else goes to the PPO constructor):
 #   policy, n_envs (env copies), n_timesteps, env_kwargs, normalize, eval_freq, n_eval_envs, save_freq,
 #   action_transform (a fixed map network output -> env action, training.envs.ACTION_TRANSFORMS; part of the policy).
+#   waypoint (a mapping of training.envs.WaypointConfig fields, {} for its defaults; part of the policy): the network
+#     outputs a displacement in Q's frame (±reach m per axis), held as a waypoint for `hold` env decisions while a
+#     line-of-sight law steers to it; one SB3 step (agent-step) is then one *policy* decision = `hold` env decisions.
 #   reward_transform (training env only, training.envs.REWARD_TRANSFORMS: "centroid_distance" replaces each vessel's
 #     reward by -|p_i - C_i|/sqrt(|Q|/n) from the env's infos; the evaluation env keeps the env's reward).
 #
@@ -55,20 +58,20 @@ defaults:
     activation_fn: tanh
     log_std_init: -0.5
 
-# Still water: nothing pushes the vessels, so holding still (drift) is already a fair policy; the learned one must
-# improve the configuration without creeping away. action_transform: linear_surge gives the surge set-point the
-# same slope on both sides of 0 (velocity mode scales astern by 1/4; without it the first runs learned a steady
-# astern creep, plausibly because it lowers the effective exploration noise). Less exploration noise (std 0.37
-# instead of 0.61) and gamma 0.95 (the gain of a move shows within ~20 decisions). This recipe does NOT beat
-# drift (README.md, "Training (recipe)" has the numbers and what was tried, including the 2nd diagnosis session: a per-vessel
-# centroid-distance reward, a world-frame velocity action (action_transform: world_velocity), gamma 0.99,
-# 5 s decisions, observation normalisation; none made PPO learn, even with the privileged centroid observation).
+# Still water: nothing pushes the vessels, so holding still (drift) is already a fair policy (2.32 H_CVT), and one 1 s
+# decision of the sluggish CyberShip II (m_u/d_u = 36 s) changes H by almost nothing next to the exploration noise of
+# the ~100 decisions after it: with per-second set-points (velocity mode, linear_surge, world_velocity, gSDE, per-vessel
+# or privileged variants) PPO did not beat drift. Waypoint actions do: each policy decision is a displacement
+# (±10 m per axis in Q's frame) held as a waypoint for 10 s while a line-of-sight law steers to it, so an episode is 40
+# policy decisions, gamma 0.95 spans ~20 of them (200 s), and output 0 holds the vessel still. Team reward, the default
+# (non-privileged) observation. README.md, "Training (recipe)" has the numbers.
 still_water:
-  n_timesteps: 150000
-  action_transform: linear_surge
+  n_timesteps: 400000
+  n_envs: 4
+  waypoint:
+    hold: 10
+    reach: 10.0
   gamma: 0.95
-  policy_kwargs:
-    log_std_init: -1.0
 
 default: {}
 
