@@ -57,7 +57,8 @@ def test_smoke_train_resume_compare(tmp_path: Path) -> None:
     assert _train(tmp_path, "--no-progress-bar", timesteps=512).name == "still_water_2"  # numbered folders
 
     policy = SB3Policy.load(run_dir)
-    assert policy.waypoint == WaypointConfig(hold=10, reach=10.0)  # the still_water entry of ppo.yml
+    assert policy.waypoint == WaypointConfig.from_data(train.load_hyperparams("ppo", "still_water")["waypoint"])
+    assert policy.waypoint.hold == 10  # the still_water entry of ppo.yml
     env = policy.make_env("still_water", grid_cells=16, max_cycles=20)
     observations, _ = env.reset(seed=0)
     actions = policy.act(observations)

@@ -63,14 +63,18 @@ defaults:
 # the ~100 decisions after it: with per-second set-points (velocity mode, linear_surge, world_velocity, gSDE, per-vessel
 # or privileged variants) PPO did not beat drift. Waypoint actions do: each policy decision is a displacement
 # (±10 m per axis in Q's frame) held as a waypoint for 10 s while a line-of-sight law steers to it, so an episode is 40
-# policy decisions, gamma 0.95 spans ~20 of them (200 s), and output 0 holds the vessel still. Team reward, the default
-# (non-privileged) observation. README.md, "Training (recipe)" has the numbers.
+# policy decisions, gamma 0.95 spans ~20 of them (200 s), and output 0 holds the vessel still. A gentle guidance law
+# (0.3 m/s, yaw gain 0.5/s, 1 m arrival radius) spends ~30 % less thrust than WaypointConfig's defaults at a lower H.
+# Team reward, the default (non-privileged) observation. README.md, "Training (recipe)" has the numbers.
 still_water:
   n_timesteps: 400000
   n_envs: 4
   waypoint:
     hold: 10
     reach: 10.0
+    speed_max: 0.3
+    yaw_gain: 0.5
+    arrival_radius: 1.0
   gamma: 0.95
 
 default: {}
