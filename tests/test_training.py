@@ -234,6 +234,9 @@ def test_waypoint_vec_env_holds_each_decision_and_matches_the_policy(tmp_path: P
     for _ in range(10):
         observations, *_ = env.step(policy.act(observations))
     assert len(calls) == 2  # one network decision per hold
+    policy.check_env(env)
+    with pytest.raises(ValueError, match="training region"):
+        policy.check_env(policy.make_env("still_water", grid_cells=16, region=(0.0, 100.0, 0.0, 100.0)))
     venv = make_vec_env("still_water", kwargs, n_envs=1, seed=0, waypoint={"hold": 5})
     try:  # the same two decisions through the training wrapper reach the same state
         obs = venv.reset()

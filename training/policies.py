@@ -128,6 +128,12 @@ class SB3Policy:
             if (tuple(actual) if isinstance(actual, (list, tuple)) else actual) != value:
                 raise ValueError(f"{self.name}: trained with {key}={value!r}, the env has {key}={actual!r}; "
                                  f"build the env with SB3Policy.make_env(...)")
+        if self._geometry is not None:
+            from training.envs import WaypointGeometry
+
+            if WaypointGeometry.from_config(config) != self._geometry:
+                raise ValueError(f"{self.name}: its waypoint guidance reads positions in the training region "
+                                 f"{self._geometry}, the env has {WaypointGeometry.from_config(config)}")
         expected = self.model.observation_space.shape
         actual_shape = env.observation_space(env.possible_agents[0]).shape
         if tuple(actual_shape) != tuple(expected):
