@@ -13,7 +13,8 @@ under each entry; see the comments there), then ``--hyperparams key=value`` over
 by ``yaml.safe_load``). Nothing is ever ``eval``-ed: ``policy_kwargs`` are plain mappings whose
 ``activation_fn`` / ``optimizer_class`` are names resolved from a whitelist.
 
-Timesteps are **agent-steps** (one vessel, one decision), SB3's ``num_timesteps`` on the row-per-vessel VecEnv.
+Timesteps are **agent-steps** (one vessel, one decision), SB3's ``num_timesteps`` on the row-per-vessel VecEnv; with
+``waypoint`` actions one decision is one *policy* decision, ``waypoint.hold`` env decisions (``training.envs.WaypointVecEnv``).
 
 Each run gets a folder ``<log-folder>/<algo>/<scenario>_<n>/`` (n = 1, 2, ...) holding:
 
