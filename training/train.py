@@ -13,7 +13,8 @@ under each entry; see the comments there), then ``--hyperparams key=value`` over
 by ``yaml.safe_load``). Nothing is ever ``eval``-ed: ``policy_kwargs`` are plain mappings whose
 ``activation_fn`` / ``optimizer_class`` are names resolved from a whitelist.
 
-Timesteps are **agent-steps** (one vessel, one decision), SB3's ``num_timesteps`` on the row-per-vessel VecEnv.
+Timesteps are **agent-steps** (one vessel, one decision), SB3's ``num_timesteps`` on the row-per-vessel VecEnv; with
+``waypoint`` actions one decision is one *policy* decision, ``waypoint.hold`` env decisions (``training.envs.WaypointVecEnv``).
 
 Each run gets a folder ``<log-folder>/<algo>/<scenario>_<n>/`` (n = 1, 2, ...) holding:
 
@@ -82,7 +83,7 @@ HYPERPARAMS_DIR = Path(__file__).resolve().parent / "hyperparams"
 
 #: Hyperparameter keys read by the train script; the rest go to the algorithm's constructor.
 TRAIN_KEYS = ("policy", "n_envs", "n_timesteps", "env_kwargs", "normalize", "eval_freq", "n_eval_envs", "save_freq",
-              "action_transform", "reward_transform")
+              "action_transform", "reward_transform", "waypoint")
 
 #: Eval env seed = training seed + this (never the training episodes).
 EVAL_SEED_OFFSET = 10_000
@@ -296,12 +297,14 @@ def train(
     kwargs = algo_kwargs(resolved)
     gamma = float(kwargs.get("gamma", 0.99))
     transform = resolved.get("action_transform")
+    waypoint = resolved.get("waypoint")
     venv = make_vec_env(scenario, env_overrides, n_copies, seed=seed, vec_env=vec_env, action_transform=transform,
-                        reward_transform=resolved.get("reward_transform"))  # the evaluation env keeps the env's reward
+                        reward_transform=resolved.get("reward_transform"),  # the evaluation env keeps the env's reward
+                        waypoint=waypoint)
     eval_seed = seed + EVAL_SEED_OFFSET
     n_eval_copies = int(resolved.get("n_eval_envs", 1))
     eval_env = make_vec_env(scenario, env_overrides, n_eval_copies, seed=eval_seed, vec_env="dummy",
-                            action_transform=transform)
+                            action_transform=transform, waypoint=waypoint)
     if resolved.get("reward_transform") not in (None, "none"):
         # same wrapper depth as the training env (SB3's sync_envs_normalization walks both), the env's own reward
         eval_env = VecMonitor(RewardTransformVecEnv(eval_env.venv, "none", 1.0))
