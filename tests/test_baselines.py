@@ -249,3 +249,16 @@ def test_descent_target_is_the_centroid_for_the_euclidean_cost():
     metric = MetricConfig(kind="euclidean")
     view = local_partition(positions, np.zeros((3, 2)), metric, grid, density)
     np.testing.assert_allclose(descent_targets(view, np.zeros((3, 2)), metric, grid, density), view.centroid, atol=1e-9)
+
+
+def test_a_scenario_gets_the_preset_for_its_water():
+    """Presets by name; another scenario gets the current preset unless its water is still."""
+    import dataclasses
+
+    from baselines.adaptive_coverage import PRESETS, preset_for
+    from flowcov_env.scenarios import make_scenario
+
+    assert preset_for("default").guidance.station_gain > preset_for("still_water").guidance.station_gain
+    assert preset_for(make_scenario("gauss_markov")) is PRESETS["gauss_markov"]
+    assert preset_for(dataclasses.replace(make_scenario("still_water"), name="my_lake")) is PRESETS["still_water"]
+    assert preset_for(dataclasses.replace(make_scenario("default"), name="my_tide")) is PRESETS["default"]
