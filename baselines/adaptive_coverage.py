@@ -43,7 +43,7 @@ from numpy.typing import NDArray
 from baselines.backstepping import AdaptiveBackstepping, BacksteppingConfig, theta_of
 from baselines.estimator import DensityEstimator, EstimatorConfig
 from baselines.guidance import STATION, GuidanceConfig, guidance
-from baselines.local_cells import boundary_weights, descent_targets, local_partition, view_positions
+from baselines.local_cells import boundary_weights, descent_targets, local_partition, view_positions, with_density
 from baselines.policy import Actions, Observations
 from flowcov_env.currents import ZeroCurrent
 from flowcov_env.density import gaussian_kernels
@@ -244,13 +244,12 @@ class EstimatedCentroids:
         neighbour_estimates = estimator.weights[who]  # (n, n−1, m), the previous decision's broadcast
         estimator.update(dt, f_matrix, lengths, neighbour_estimates)
         density = self.estimated_density()
-        self.view = local_partition(positions, current, self._metric, self._grid, density)  # the same cells
-        stats = self.view.stats
-        self.estimated_mass = stats.masses[:, 0]
+        self.view = with_density(view, density, self._grid)
+        self.estimated_mass = self.view.mass
         error = np.einsum("nm,nm->n", kernels_here, estimator.weights) - measured
         if self.target == "descent" and self._metric.kind == "warped":
             return descent_targets(self.view, current, self._metric, self._grid, density, self._points), error
-        return stats.centroids[:, 0], error
+        return self.view.centroid, error
 
 
 class TrueCentroids:

@@ -32,6 +32,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from flowcov_env.validation import require_finite
+
 FloatArray = NDArray[np.float64]
 
 __all__ = ["EstimatorConfig", "DensityEstimator"]
@@ -62,12 +64,8 @@ class EstimatorConfig:
     initial: float | None = None
 
     def __post_init__(self) -> None:
-        for name in ("gamma", "xi", "f_gain", "zeta", "a_min"):
-            value = getattr(self, name)
-            if not (np.isfinite(value) and value >= 0):
-                raise ValueError(f"EstimatorConfig.{name} must be a finite number ≥ 0, got {value!r}")
-        if not (np.isfinite(self.omega) and self.omega > 0):
-            raise ValueError(f"EstimatorConfig.omega must be > 0, got {self.omega!r}")
+        require_finite(self, ("gamma", "xi", "f_gain", "zeta", "a_min"), strictly_positive=False)
+        require_finite(self, ("omega",))
         if self.initial is not None and not (np.isfinite(self.initial) and self.initial >= self.a_min):
             raise ValueError(f"EstimatorConfig.initial must be None or ≥ a_min, got {self.initial!r}")
 

@@ -38,6 +38,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from flowcov_env.validation import require_finite
+
 FloatArray = NDArray[np.float64]
 
 __all__ = ["GuidanceConfig", "GuidanceOutput", "wrap_angle", "kinematic_law", "guidance"]
@@ -86,13 +88,9 @@ class GuidanceConfig:
     lateral_accel_max: float = math.inf
 
     def __post_init__(self) -> None:
-        for name in ("k1", "k2", "speed_max", "yaw_rate_max", "arrival_radius", "station_gain",
-                     "station_speed_max", "hold_speed"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0):
-                raise ValueError(f"GuidanceConfig.{name} must be > 0, got {value!r}")
-        if not math.isfinite(self.k3) or self.k3 < 0:
-            raise ValueError(f"GuidanceConfig.k3 must be ≥ 0, got {self.k3!r}")
+        require_finite(self, ("k1", "k2", "speed_max", "yaw_rate_max", "arrival_radius", "station_gain",
+                              "station_speed_max", "hold_speed"))
+        require_finite(self, ("k3",), strictly_positive=False)
         if not self.lateral_accel_max > 0:
             raise ValueError(f"GuidanceConfig.lateral_accel_max must be > 0, got {self.lateral_accel_max!r}")
         if not self.departure_radius >= self.arrival_radius:

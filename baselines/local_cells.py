@@ -14,6 +14,7 @@ only on vessel i's observation (and, for the densities, on vessel i's own estima
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -26,7 +27,8 @@ from flowcov_env.partition import CellStatistics, Grid
 
 FloatArray = NDArray[np.float64]
 
-__all__ = ["FrozenUniformCurrent", "LocalView", "view_positions", "local_partition", "boundary_weights", "descent_targets"]
+__all__ = ["FrozenUniformCurrent", "LocalView", "view_positions", "local_partition", "with_density", "boundary_weights",
+           "descent_targets"]
 
 
 FROZEN_CURRENT = FrozenUniformCurrent()
@@ -42,7 +44,7 @@ class LocalView:
         stats: the partition of each view (:class:`flowcov_env.partition.CellStatistics`, batch (n,));
             index 0 of each view is the vessel itself.
         own_mask: (n, C) grid points of vessel i's own cell in its view.
-        mass: (n,) M̂_i = ∫_{W_i} φ̂_i dq (17).
+        mass: (n,) M̂_i = ∫_{W_i} φ̂_i dq (17) (after :func:`with_density`, under the newer φ̂_i).
         centroid: (n, 2) Ĉ_i (17), m.
     """
 
@@ -85,6 +87,17 @@ def local_partition(
         mass=stats.masses[:, 0],
         centroid=stats.centroids[:, 0, :],
     )
+
+
+def with_density(view: LocalView, density: FloatArray, grid: Grid) -> LocalView:
+    """The same cells with another density (n, C) on them: vessel i's own mass M̂_i and centroid Ĉ_i (17)
+    under its new φ̂_i, without partitioning again (the cells do not depend on φ̂). ``stats`` is kept as
+    the partition computed it."""
+    weight = np.where(view.own_mask, density, 0.0) * grid.cell_area
+    mass = weight.sum(axis=-1)
+    first_moment = np.einsum("nc,ck->nk", weight, grid.points)
+    centroid = np.where(mass[:, None] > 0.0, first_moment / np.maximum(mass, 1e-300)[:, None], view.positions[:, 0])
+    return dataclasses.replace(view, mass=mass, centroid=centroid)
 
 
 def boundary_weights(labels: NDArray[np.int64], grid: Grid, n: int) -> FloatArray:

@@ -35,6 +35,7 @@ from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper, VecMonitor
 
 from flowcov_env import ScenarioConfig, make_scenario, parallel_env
 from flowcov_env.scenarios import CURRENT_KINDS
+from flowcov_env.validation import require_finite
 from training.sb3_adaptor import ParallelEnvVecEnv, SubprocParallelEnvVecEnv
 
 __all__ = ["ACTION_TRANSFORMS", "ActionTransformVecEnv", "WaypointConfig", "WaypointGeometry", "WaypointVecEnv",
@@ -135,9 +136,7 @@ class WaypointConfig:
     def __post_init__(self) -> None:
         if int(self.hold) != self.hold or self.hold < 1:
             raise ValueError(f"waypoint.hold must be an integer ≥ 1, got {self.hold!r}")
-        for name in ("reach", "speed_gain", "speed_max", "yaw_gain", "arrival_radius"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"waypoint.{name} must be > 0, got {getattr(self, name)!r}")
+        require_finite(self, ("reach", "speed_gain", "speed_max", "yaw_gain", "arrival_radius"))
 
     @classmethod
     def from_data(cls, data: dict[str, Any] | None) -> WaypointConfig:
