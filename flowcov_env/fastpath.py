@@ -309,7 +309,7 @@ class FastPartition:
                                   unreachable_mass=unreachable), status
         run = kernels.partition_parallel if parallel and batch > 1 else kernels.partition_serial
         run(positions, layout.tile_x, layout.tile_y, layout.tile_start, layout.tile_box, layout.tile_radius,
-            layout.tile_point, density, grid.cell_area, self.warped, self.speed, tables.iterations,
+            layout.tile_point, density, grid.cell_area, self.speed, tables.iterations,
             tables.w0, tables.panels, tables.panel_ok, tables.n_panels, tables.delta, tables.band_up, tables.band_dn,
             labels, masses, centroids, cell_costs, unreachable, status)
         return CellStatistics(labels=labels, masses=masses, centroids=centroids, cell_costs=cell_costs,

@@ -45,6 +45,9 @@ from flowcov_env._numba import njit, prange
 #: Coefficients per panel polynomial of the mean current (degree 5).
 PANEL_COEFFS = 6
 
+#: Band-row bins per panel width Δ (finer bins: band factors closer to each tile's own).
+BINS_PER_PANEL = 4
+
 #: Relative safety margin on the tile bounds (rounding in the bound arithmetic itself).
 BOUND_MARGIN = 1e-9
 
@@ -118,212 +121,6 @@ def _band_row(t0_hi, band_up, n_panels, inv_delta):
 
 
 @njit(inline="always")
-def _euclidean_bounds(vx, vy, n, x_lo, x_hi, y_lo, y_hi, lo, hi):
-    for i in range(n):
-        ox = max(x_lo - vx[i], 0.0, vx[i] - x_hi)
-        oy = max(y_lo - vy[i], 0.0, vy[i] - y_hi)
-        fx = max(abs(x_lo - vx[i]), abs(x_hi - vx[i]))
-        fy = max(abs(y_lo - vy[i]), abs(y_hi - vy[i]))
-        lo[i] = (ox * ox + oy * oy) * (1.0 - BOUND_MARGIN)
-        hi[i] = (fx * fx + fy * fy) * (1.0 + BOUND_MARGIN)
-
-
-@njit
-def _partition_one(b, positions, tile_x, tile_y, tile_start, tile_box, tile_radius, tile_point, density,
-                   cell_area, warped, speed, iterations, w0, panels, panel_ok, n_panels, delta, band_up, band_dn,
-                   labels, masses, centroids, cell_costs, unreachable, status, work, label_t, first_cost):
-    """Partition and statistics of copy ``b``; writes row ``b`` of the outputs.
-
-    Per tile: bounds of every vessel; the vessels whose lower bound does not exceed the least upper
-    bound are the candidates. Warped metric: the candidate likeliest to own the tile gets its frozen-current
-    time T₀ at every point; every other candidate j is ruled out at a point q by the reachability test
-    ‖q − p_j − w₀τ‖ > Uτ (vessel j has not reached q by τ: T₀,j > τ), with τ the least upper end of the
-    bands there over the lower band factor of j, and otherwise gets its T₀ there. The fixed-point iterations
-    then run only where a candidate's band [T₀·dn, T₀·up] reaches the least upper end. Euclidean metric:
-    every candidate's cost at every point of the tile. Masses, first moments and costs are summed tile by
-    tile.
-    """
-    n = positions.shape[1]
-    n_tiles = tile_start.shape[0] - 1
-    speed_sq = speed * speed
-    best = work[0]
-    gx = work[1]
-    gy = work[2]
-    gt = work[3]
-    ceiling = work[4]
-    weight = work[5]
-    lab = label_t[0]
-    index = label_t[1]
-    lo = np.empty(n)
-    hi = np.empty(n)
-    rows = np.empty(n, dtype=np.int64)
-    candidates = np.empty(n, dtype=np.int64)
-    list_size = np.empty(n, dtype=np.int64)
-    point_list = np.empty((n, label_t.shape[1]), dtype=np.int64)
-    w0x = w0[b, 0]
-    w0y = w0[b, 1]
-    w0n = math.sqrt(w0x * w0x + w0y * w0y)
-    copy_panels = n_panels[b]
-    copy_delta = delta[b]
-    inv_delta = 1.0 / copy_delta
-    up = band_up[b]
-    dn = band_dn[b]
-    prune = (not warped) or w0n < speed
-    lipschitz = 1.0 / (speed - w0n) if prune else math.inf
-    inv_fast = 1.0 / (speed + w0n)
-    iterate = warped and iterations > 0
-    flags = 0
-    first = np.zeros((n, 2))
-    vx = np.empty(n)
-    vy = np.empty(n)
-    for i in range(n):
-        vx[i] = positions[b, i, 0]
-        vy[i] = positions[b, i, 1]
-        masses[b, i] = 0.0
-        cell_costs[b, i] = 0.0
-    missing = 0.0
-    for tile in range(n_tiles):
-        k0 = tile_start[tile]
-        k1 = tile_start[tile + 1]
-        size = k1 - k0
-        x_lo = tile_box[tile, 0]
-        x_hi = tile_box[tile, 1]
-        y_lo = tile_box[tile, 2]
-        y_hi = tile_box[tile, 3]
-        if not prune:
-            for i in range(n):
-                lo[i] = 0.0
-                hi[i] = math.inf
-                rows[i] = copy_panels
-        elif warped:
-            _frozen_bounds(vx, vy, n, x_lo, x_hi, y_lo, y_hi, tile_radius[tile], w0x, w0y, speed, speed_sq,
-                           lipschitz, inv_fast, lo, hi)
-            for i in range(n):
-                row = _band_row(hi[i], up, copy_panels, inv_delta)
-                rows[i] = row
-                lo[i] *= dn[row]
-                hi[i] *= up[row]
-        else:
-            _euclidean_bounds(vx, vy, n, x_lo, x_hi, y_lo, y_hi, lo, hi)
-            for i in range(n):
-                rows[i] = 0
-        least_hi = math.inf
-        for i in range(n):
-            least_hi = min(least_hi, hi[i])
-        n_cand = 0
-        likeliest = 0
-        for i in range(n):
-            if lo[i] <= least_hi:
-                if n_cand == 0 or lo[i] + hi[i] < lo[candidates[likeliest]] + hi[candidates[likeliest]]:
-                    likeliest = n_cand
-                candidates[n_cand] = i
-                n_cand += 1
-        for k in range(size):
-            best[k] = math.inf
-            lab[k] = -1
-        if not warped:
-            # Euclidean: every candidate everywhere, in index order (ties to the first, as argmin)
-            for c in range(n_cand):
-                i = candidates[c]
-                for k in range(size):
-                    dx = tile_x[k0 + k] - vx[i]
-                    dy = tile_y[k0 + k] - vy[i]
-                    cost = dx * dx + dy * dy
-                    better = cost < best[k]
-                    best[k] = cost if better else best[k]
-                    lab[k] = i if better else lab[k]
-        else:
-            # T₀ of the likeliest owner everywhere; the least upper end of the bands at each point
-            owner = candidates[likeliest]
-            _first_costs(tile_x, tile_y, k0, k1, vx[owner], vy[owner], True, w0x, w0y, speed_sq, first_cost, likeliest)
-            factor = up[rows[owner]] if iterate else 1.0 + BOUND_MARGIN
-            for k in range(size):
-                ceiling[k] = first_cost[likeliest, k] * factor
-            # the others where they may reach a point in time: compact lists (point index, T₀)
-            for c in range(n_cand):
-                if c == likeliest:
-                    continue
-                i = candidates[c]
-                if prune:
-                    stretch = (1.0 / dn[rows[i]] if dn[rows[i]] > 0.0 else math.inf) if iterate else 1.0
-                    m = _reachable(tile_x, tile_y, k0, size, vx[i], vy[i], w0x, w0y, speed_sq, stretch, ceiling,
-                                   point_list, c)
-                else:
-                    m = size
-                    for k in range(size):
-                        point_list[c, k] = k
-                upper = up[rows[i]] if iterate else 1.0 + BOUND_MARGIN
-                for q in range(m):
-                    k = point_list[c, q]
-                    dx = tile_x[k0 + k] - vx[i]
-                    dy = tile_y[k0 + k] - vy[i]
-                    value = _travel_time(dx, dy, dx * dx + dy * dy, w0x, w0y, speed_sq)
-                    first_cost[c, q] = value
-                    ceiling[k] = min(ceiling[k], value * upper)
-                list_size[c] = m
-            # final times where the band reaches the ceiling, then least cost in index order
-            for c in range(n_cand):
-                i = candidates[c]
-                lower = dn[rows[i]] if iterate else 1.0 - BOUND_MARGIN
-                m = 0
-                if c == likeliest:
-                    # the whole tile, in place; the points outside the band are then skipped
-                    for k in range(size):
-                        gx[k] = tile_x[k0 + k] - vx[i]
-                        gy[k] = tile_y[k0 + k] - vy[i]
-                        gt[k] = first_cost[c, k]
-                    if iterate:
-                        flags |= _iterate(gx, gy, gt, size, w0x, w0y, speed_sq, iterations, lo[i], hi[i], panels,
-                                          panel_ok, b, copy_panels, copy_delta)
-                    for k in range(size):
-                        cost = (speed * gt[k]) * (speed * gt[k])
-                        better = (cost < best[k]) & (first_cost[c, k] * lower <= ceiling[k])
-                        best[k] = cost if better else best[k]
-                        lab[k] = i if better else lab[k]
-                    continue
-                else:
-                    for q in range(list_size[c]):
-                        k = point_list[c, q]
-                        if first_cost[c, q] * lower <= ceiling[k]:
-                            index[m] = k
-                            gt[m] = first_cost[c, q]
-                            m += 1
-                if iterate and m > 0:
-                    for q in range(m):
-                        gx[q] = tile_x[k0 + index[q]] - vx[i]
-                        gy[q] = tile_y[k0 + index[q]] - vy[i]
-                    flags |= _iterate(gx, gy, gt, m, w0x, w0y, speed_sq, iterations, lo[i], hi[i], panels, panel_ok,
-                                      b, copy_panels, copy_delta)
-                for q in range(m):
-                    k = index[q]
-                    cost = (speed * gt[q]) * (speed * gt[q])
-                    if cost < best[k]:
-                        best[k] = cost
-                        lab[k] = i
-        for k in range(size):
-            c = tile_point[k0 + k]
-            weight[k] = density[b, c] * cell_area
-            labels[b, c] = lab[k]
-        for c in range(n_cand):
-            i = candidates[c]
-            mass, fx, fy, cost = _sum_cell(weight, best, lab, tile_x, tile_y, k0, size, i)
-            masses[b, i] += mass
-            first[i, 0] += fx
-            first[i, 1] += fy
-            cell_costs[b, i] += cost
-        missing += _sum_cell(weight, best, lab, tile_x, tile_y, k0, size, -1)[0]
-    for i in range(n):
-        if masses[b, i] > 0.0:
-            centroids[b, i, 0] = first[i, 0] / masses[b, i]
-            centroids[b, i, 1] = first[i, 1] / masses[b, i]
-        else:  # an empty cell's centroid is the vessel itself
-            centroids[b, i, 0] = positions[b, i, 0]
-            centroids[b, i, 1] = positions[b, i, 1]
-    unreachable[b] = missing
-    status[b] = flags
-
-
-@njit(inline="always")
 def _reachable(tile_x, tile_y, k0, size, px, py, w0x, w0y, speed_sq, stretch, ceiling, point_list, c):
     """Points of the tile that the vessel at (px, py) may reach within τ = ceiling·stretch under the frozen
     current: the complement of ‖q − p − w₀τ‖² > (Uτ)² (with a rounding margin). Their indices go to
@@ -333,41 +130,9 @@ def _reachable(tile_x, tile_y, k0, size, px, py, w0x, w0y, speed_sq, stretch, ce
         tau = ceiling[k] * stretch
         ex = tile_x[k0 + k] - px - w0x * tau
         ey = tile_y[k0 + k] - py - w0y * tau
-        if not (ex * ex + ey * ey > speed_sq * tau * tau * (1.0 + BOUND_MARGIN) + 1e-300):
-            point_list[c, m] = k
-            m += 1
+        point_list[c, m] = k  # branch-free: the slot is kept only where the point passes
+        m += not (ex * ex + ey * ey > speed_sq * tau * tau * (1.0 + BOUND_MARGIN) + 1e-300)
     return m
-
-
-@njit(inline="always")
-def _first_costs(tile_x, tile_y, k0, k1, ppx, ppy, warped, w0x, w0y, speed_sq, out, c):
-    """Euclidean cost, or the frozen-current time T₀, of one vessel at the points k0..k1, into out[c]."""
-    if warped:
-        for k in range(k0, k1):
-            dx = tile_x[k] - ppx
-            dy = tile_y[k] - ppy
-            out[c, k - k0] = _travel_time(dx, dy, dx * dx + dy * dy, w0x, w0y, speed_sq)
-    else:
-        for k in range(k0, k1):
-            dx = tile_x[k] - ppx
-            dy = tile_y[k] - ppy
-            out[c, k - k0] = dx * dx + dy * dy
-
-
-@njit(fastmath={"reassoc", "nsz", "contract"}, inline="always")
-def _sum_cell(weight, best, lab, tile_x, tile_y, k0, size, owner):
-    """Σ w, Σ w·x, Σ w·y, Σ w·f over the tile's points labelled ``owner`` (−1: only Σ w is meaningful)."""
-    mass = 0.0
-    fx = 0.0
-    fy = 0.0
-    cost = 0.0
-    for k in range(size):
-        w = weight[k] if lab[k] == owner else 0.0
-        mass += w
-        fx += w * tile_x[k0 + k]
-        fy += w * tile_y[k0 + k]
-        cost += w * (best[k] if lab[k] == owner else 0.0)
-    return mass, fx, fy, cost
 
 
 @njit(fastmath={"contract"})
@@ -435,42 +200,281 @@ def _iterate(gx, gy, gt, m, w0x, w0y, speed_sq, iterations, lo, hi, panels, pane
 
 
 @njit(inline="always")
-def _largest_tile(tile_start):
+def _band_bins(band_up, n_panels, delta, bins_per_panel, out):
+    """``out[k]``: the band row (:func:`_band_row`) of T₀,hi at the upper edge of bin k, bins Δ/bins_per_panel
+    wide. The row is non-decreasing in T₀,hi and the factors widen with the row, so the bin's row is
+    rigorous for every T₀,hi inside the bin; past the last bin it is the far row."""
+    width = delta / bins_per_panel
+    inv_delta = 1.0 / delta
+    for k in range(out.shape[0]):
+        out[k] = _band_row((k + 1) * width, band_up, n_panels, inv_delta)
+
+
+@njit
+def _partition_one(b, positions, tile_x, tile_y, tile_start, tile_box, tile_radius, tile_point, density,
+                   cell_area, speed, iterations, w0, panels, panel_ok, n_panels, delta, band_up, band_dn,
+                   labels, masses, centroids, cell_costs, unreachable, status, scratch, index, point_list, list_time,
+                   tile_label, tile_cost, bins):
+    """Warped partition and statistics of copy ``b``; writes row ``b`` of the outputs.
+
+    Per tile: bounds of every vessel's time over the tile; the vessels whose lower bound does not exceed
+    the least upper bound are the candidates. The candidate likeliest to own the tile gets its
+    frozen-current time T₀ at every point; every other candidate j is ruled out at a point q by the
+    reachability test ‖q − p_j − w₀τ‖ > Uτ (vessel j has not reached q by τ: T₀,j > τ), with τ the least
+    upper end of the bands there over the lower band factor of j, and otherwise gets its T₀ there. The
+    fixed-point iterations then run only where a candidate's band [T₀·dn, T₀·up] reaches the least upper
+    end (for the likeliest candidate over the whole tile: a vectorised loop costs less than picking points).
+    Least costs and labels are kept per point (tile order, ties to the lowest index as argmin), and the
+    masses, first moments and cell costs are summed in one pass over the copy's points at the end.
+
+    ``scratch`` (6, largest tile), ``index`` (largest tile,), ``point_list`` / ``list_time`` (n, largest
+    tile), ``tile_label`` / ``tile_cost`` (C,) and ``bins`` are work arrays.
+    """
+    n = positions.shape[1]
+    n_tiles = tile_start.shape[0] - 1
+    speed_sq = speed * speed
+    owner_time = scratch[0]
+    ceiling = scratch[1]
+    best = scratch[2]
+    gx = scratch[3]
+    gy = scratch[4]
+    gt = scratch[5]
+    lo = np.empty(n)
+    hi = np.empty(n)
+    upper = np.empty(n)
+    lower = np.empty(n)
+    candidates = np.empty(n, dtype=np.int64)
+    list_size = np.empty(n, dtype=np.int64)
+    vx = np.empty(n)
+    vy = np.empty(n)
+    w0x = w0[b, 0]
+    w0y = w0[b, 1]
+    w0n = math.sqrt(w0x * w0x + w0y * w0y)
+    copy_panels = n_panels[b]
+    copy_delta = delta[b]
+    up = band_up[b]
+    dn = band_dn[b]
+    prune = w0n < speed
+    lipschitz = 1.0 / (speed - w0n) if prune else math.inf
+    inv_fast = 1.0 / (speed + w0n)
+    iterate = iterations > 0
+    if iterate:
+        _band_bins(up, copy_panels, copy_delta, BINS_PER_PANEL, bins)
+    inv_bin = BINS_PER_PANEL / copy_delta
+    last_bin = min(bins.shape[0], (copy_panels + 1) * BINS_PER_PANEL)
+    flags = 0
+    for i in range(n):
+        vx[i] = positions[b, i, 0]
+        vy[i] = positions[b, i, 1]
+    for tile in range(n_tiles):
+        k0 = tile_start[tile]
+        size = tile_start[tile + 1] - k0
+        if prune:
+            _frozen_bounds(vx, vy, n, tile_box[tile, 0], tile_box[tile, 1], tile_box[tile, 2], tile_box[tile, 3],
+                           tile_radius[tile], w0x, w0y, speed, speed_sq, lipschitz, inv_fast, lo, hi)
+            for i in range(n):
+                if iterate:
+                    position = hi[i] * inv_bin
+                    row = bins[int(position)] if position < last_bin else copy_panels
+                    upper[i] = up[row]
+                    lower[i] = dn[row]
+                else:
+                    upper[i] = 1.0 + BOUND_MARGIN
+                    lower[i] = 1.0 - BOUND_MARGIN
+                lo[i] *= lower[i]
+                hi[i] *= upper[i]
+        else:  # the current beats U somewhere: no bounds, every vessel everywhere
+            for i in range(n):
+                lo[i] = 0.0
+                hi[i] = math.inf
+                upper[i] = math.inf
+                lower[i] = 0.0
+        least_hi = math.inf
+        for i in range(n):
+            least_hi = min(least_hi, hi[i])
+        n_cand = 0
+        likeliest = 0
+        for i in range(n):
+            if lo[i] <= least_hi:
+                if n_cand == 0 or lo[i] + hi[i] < lo[candidates[likeliest]] + hi[candidates[likeliest]]:
+                    likeliest = n_cand
+                candidates[n_cand] = i
+                n_cand += 1
+        # T₀ of the likeliest owner everywhere; the least upper end of the bands at each point
+        owner = candidates[likeliest]
+        factor = upper[owner]
+        for k in range(size):
+            dx = tile_x[k0 + k] - vx[owner]
+            dy = tile_y[k0 + k] - vy[owner]
+            value = _travel_time(dx, dy, dx * dx + dy * dy, w0x, w0y, speed_sq)
+            owner_time[k] = value
+            ceiling[k] = value * factor if prune else math.inf
+        # the others where they may reach a point in time: compact lists (point index, T₀)
+        highest = 0.0
+        for k in range(size):
+            highest = max(highest, ceiling[k])
+        for c in range(n_cand):
+            list_size[c] = 0
+            if c == likeliest or lo[candidates[c]] > highest:
+                continue
+            i = candidates[c]
+            if prune:
+                stretch = 1.0 / lower[i] if lower[i] > 0.0 else math.inf
+                m = _reachable(tile_x, tile_y, k0, size, vx[i], vy[i], w0x, w0y, speed_sq, stretch, ceiling,
+                               point_list, c)
+            else:
+                m = size
+                for k in range(size):
+                    point_list[c, k] = k
+            for q in range(m):
+                k = point_list[c, q]
+                dx = tile_x[k0 + k] - vx[i]
+                dy = tile_y[k0 + k] - vy[i]
+                value = _travel_time(dx, dy, dx * dx + dy * dy, w0x, w0y, speed_sq)
+                list_time[c, q] = value
+                ceiling[k] = min(ceiling[k], value * upper[i])
+            list_size[c] = m
+        # final times where the band reaches the ceiling, then least cost in index order
+        for k in range(size):
+            best[k] = math.inf
+            tile_label[k0 + k] = -1
+        for c in range(n_cand):
+            i = candidates[c]
+            if c == likeliest:
+                for k in range(size):
+                    gx[k] = tile_x[k0 + k] - vx[i]
+                    gy[k] = tile_y[k0 + k] - vy[i]
+                    gt[k] = owner_time[k]
+                if iterate:
+                    flags |= _iterate(gx, gy, gt, size, w0x, w0y, speed_sq, iterations, lo[i], hi[i], panels,
+                                      panel_ok, b, copy_panels, copy_delta)
+                shrink = lower[i]
+                for k in range(size):
+                    cost = (speed * gt[k]) * (speed * gt[k])
+                    better = (cost < best[k]) & (owner_time[k] * shrink <= ceiling[k])
+                    best[k] = cost if better else best[k]
+                    tile_label[k0 + k] = i if better else tile_label[k0 + k]
+                continue
+            m = 0
+            for q in range(list_size[c]):
+                k = point_list[c, q]
+                if list_time[c, q] * lower[i] <= ceiling[k]:
+                    index[m] = k
+                    gt[m] = list_time[c, q]
+                    m += 1
+            if m == 0:
+                continue
+            if iterate:
+                for q in range(m):
+                    gx[q] = tile_x[k0 + index[q]] - vx[i]
+                    gy[q] = tile_y[k0 + index[q]] - vy[i]
+                flags |= _iterate(gx, gy, gt, m, w0x, w0y, speed_sq, iterations, lo[i], hi[i], panels, panel_ok,
+                                  b, copy_panels, copy_delta)
+            for q in range(m):
+                k = index[q]
+                cost = (speed * gt[q]) * (speed * gt[q])
+                if cost < best[k]:
+                    best[k] = cost
+                    tile_label[k0 + k] = i
+        for k in range(size):
+            tile_cost[k0 + k] = best[k]
+    _accumulate(b, positions, tile_x, tile_y, tile_point, density, cell_area, tile_label, tile_cost, labels,
+                masses, centroids, cell_costs, unreachable)
+    status[b] = flags
+
+
+@njit(inline="always")
+def _accumulate(b, positions, tile_x, tile_y, tile_point, density, cell_area, tile_label, tile_cost, labels,
+                masses, centroids, cell_costs, unreachable):
+    """Masses, centroids, cell costs and the unreachable mass of copy ``b`` from its per-point labels and
+    costs (tile order), and the labels in grid order. Sums run in registers while the owner stays the
+    same (neighbouring points mostly share one), so no add waits on a store."""
+    n = positions.shape[1]
+    for i in range(n):
+        masses[b, i] = 0.0
+        cell_costs[b, i] = 0.0
+        centroids[b, i, 0] = 0.0
+        centroids[b, i, 1] = 0.0
+    missing = 0.0
+    owner = -1
+    mass = 0.0
+    first_x = 0.0
+    first_y = 0.0
+    cost = 0.0
+    for k in range(tile_point.shape[0] + 1):
+        label = tile_label[k] if k < tile_point.shape[0] else -2
+        if label != owner:  # flush the run
+            if owner >= 0:
+                masses[b, owner] += mass
+                centroids[b, owner, 0] += first_x
+                centroids[b, owner, 1] += first_y
+                cell_costs[b, owner] += cost
+            elif owner == -1:
+                missing += mass
+            owner = label
+            mass = 0.0
+            first_x = 0.0
+            first_y = 0.0
+            cost = 0.0
+        if label == -2:
+            break
+        point = tile_point[k]
+        labels[b, point] = label
+        weight = density[b, point] * cell_area
+        mass += weight
+        first_x += weight * tile_x[k]
+        first_y += weight * tile_y[k]
+        cost += weight * tile_cost[k] if label >= 0 else 0.0
+    for i in range(n):
+        if masses[b, i] > 0.0:
+            centroids[b, i, 0] /= masses[b, i]
+            centroids[b, i, 1] /= masses[b, i]
+        else:  # an empty cell's centroid is the vessel itself
+            centroids[b, i, 0] = positions[b, i, 0]
+            centroids[b, i, 1] = positions[b, i, 1]
+    unreachable[b] = missing
+
+
+@njit(inline="always")
+def _work_arrays(n, tile_start, n_cells, n_panels):
     largest = 0
     for tile in range(tile_start.shape[0] - 1):
         largest = max(largest, tile_start[tile + 1] - tile_start[tile])
-    return largest
+    most_panels = 0
+    for b in range(n_panels.shape[0]):
+        most_panels = max(most_panels, n_panels[b])
+    return (np.empty((6, largest)), np.empty(largest, dtype=np.int64), np.empty((n, largest), dtype=np.int64),
+            np.empty((n, largest)), np.empty(n_cells, dtype=np.int64), np.empty(n_cells),
+            np.empty((most_panels + 1) * BINS_PER_PANEL, dtype=np.int64))
 
 
 @njit
 def partition_serial(positions, tile_x, tile_y, tile_start, tile_box, tile_radius, tile_point, density, cell_area,
-                     warped, speed, iterations, w0, panels, panel_ok, n_panels, delta, band_up, band_dn,
+                     speed, iterations, w0, panels, panel_ok, n_panels, delta, band_up, band_dn,
                      labels, masses, centroids, cell_costs, unreachable, status):
     """:func:`_partition_one` for every copy, one after the other."""
-    largest = _largest_tile(tile_start)
-    work = np.empty((6, largest))
-    label_t = np.empty((2, largest), dtype=np.int64)
-    first_cost = np.empty((positions.shape[1], largest))
+    scratch, index, point_list, list_time, tile_label, tile_cost, bins = _work_arrays(
+        positions.shape[1], tile_start, tile_x.shape[0], n_panels)
     for b in range(positions.shape[0]):
         _partition_one(b, positions, tile_x, tile_y, tile_start, tile_box, tile_radius, tile_point, density,
-                       cell_area, warped, speed, iterations, w0, panels, panel_ok, n_panels, delta, band_up, band_dn,
-                       labels, masses, centroids, cell_costs, unreachable, status, work, label_t, first_cost)
+                       cell_area, speed, iterations, w0, panels, panel_ok, n_panels, delta, band_up, band_dn,
+                       labels, masses, centroids, cell_costs, unreachable, status, scratch, index, point_list,
+                       list_time, tile_label, tile_cost, bins)
 
 
 @njit(parallel=True)
 def partition_parallel(positions, tile_x, tile_y, tile_start, tile_box, tile_radius, tile_point, density,
-                       cell_area, warped, speed, iterations, w0, panels, panel_ok, n_panels, delta, band_up, band_dn,
+                       cell_area, speed, iterations, w0, panels, panel_ok, n_panels, delta, band_up, band_dn,
                        labels, masses, centroids, cell_costs, unreachable, status):
-    """:func:`_partition_one` for every copy, the copies spread over the cores."""
-    largest = _largest_tile(tile_start)
+    """:func:`_partition_one` for every copy, the copies spread over the cores (each copy's arithmetic is
+    the serial one: the results are bit-identical to :func:`partition_serial`)."""
     for b in prange(positions.shape[0]):
-        work = np.empty((6, largest))
-        label_t = np.empty((2, largest), dtype=np.int64)
-        first_cost = np.empty((positions.shape[1], largest))
+        scratch, index, point_list, list_time, tile_label, tile_cost, bins = _work_arrays(
+            positions.shape[1], tile_start, tile_x.shape[0], n_panels)
         _partition_one(b, positions, tile_x, tile_y, tile_start, tile_box, tile_radius, tile_point, density,
-                       cell_area, warped, speed, iterations, w0, panels, panel_ok, n_panels, delta, band_up, band_dn,
-                       labels, masses, centroids, cell_costs, unreachable, status, work, label_t, first_cost)
-
+                       cell_area, speed, iterations, w0, panels, panel_ok, n_panels, delta, band_up, band_dn,
+                       labels, masses, centroids, cell_costs, unreachable, status, scratch, index, point_list,
+                       list_time, tile_label, tile_cost, bins)
 
 
 @njit(fastmath={"reassoc", "nsz", "contract"}, inline="always")
