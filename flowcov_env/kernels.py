@@ -135,7 +135,7 @@ def _reachable(tile_x, tile_y, k0, size, px, py, w0x, w0y, speed_sq, stretch, ce
     return m
 
 
-@njit(fastmath={"contract"})
+@njit(fastmath={"contract"}, inline="always")
 def _iterate(gx, gy, gt, m, w0x, w0y, speed_sq, iterations, lo, hi, panels, panel_ok, b, n_panels, delta):
     """The fixed-point iterations of :func:`flowcov_env.metric.warped_travel_time` on m offsets (gx, gy)
     whose frozen-current times are in gt (overwritten by the final times); returns status bits.
@@ -210,7 +210,7 @@ def _band_bins(band_up, n_panels, delta, bins_per_panel, out):
         out[k] = _band_row((k + 1) * width, band_up, n_panels, inv_delta)
 
 
-@njit
+@njit(fastmath={"contract"})
 def _partition_one(b, positions, tile_x, tile_y, tile_start, tile_box, tile_radius, tile_point, density,
                    cell_area, speed, iterations, w0, panels, panel_ok, n_panels, delta, band_up, band_dn,
                    labels, masses, centroids, cell_costs, unreachable, status, scratch, index, point_list, list_time,
