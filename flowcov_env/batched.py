@@ -233,14 +233,15 @@ class BatchedFlowCoverageEnv:
         self._previous_cost[copies] = stats.total_cost
         fresh = core.observe(self._model, core.observation_scales(self._model, self._peak[copies]),
                              self._eta[copies], self._nu[copies], self._current_state[copies], self.time[copies],
-                             self._centres[copies], self._weights[copies], self.cycle[copies], stats.centroids)
+                             self._centres[copies], self._weights[copies], self.cycle[copies], stats.centroids,
+                             self.parallel)
         obs = obs.copy()
         obs[copies] = fresh
         return obs
 
     def _observe(self) -> NDArray[np.float32]:
         return core.observe(self._model, self._scales, self._eta, self._nu, self._current_state, self.time,
-                            self._centres, self._weights, self.cycle, self._stats.centroids)
+                            self._centres, self._weights, self.cycle, self._stats.centroids, self.parallel)
 
     def _infos(self, done: NDArray[np.bool_], failed: NDArray[np.bool_]) -> dict[str, Any]:
         stats = self._stats

@@ -29,7 +29,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from flowcov_env._numba import HAVE_NUMBA
-from flowcov_env.density import mixture_density, mixture_density_kernel
+from flowcov_env.density import mixture_density, mixture_density_kernel, mixture_density_parallel
 from flowcov_env.fastpath import FastPartition, partition_statistics
 from flowcov_env.observation import (
     ObservationLayout,
@@ -379,11 +379,13 @@ def observation_scales(model: StepModel, density_peak: float | FloatArray) -> Ob
     )
 
 
-def measured_density(model: StepModel, positions: FloatArray, centres: FloatArray, weights: FloatArray) -> FloatArray:
+def measured_density(model: StepModel, positions: FloatArray, centres: FloatArray, weights: FloatArray,
+                     parallel: bool = False) -> FloatArray:
     """φ at each vessel (B, n) for per-copy kernels centres (B, m, 2) and weights (B, m)."""
     if model.use_kernels:
         out = np.empty(positions.shape[:-1])
-        mixture_density_kernel(positions, centres, model.sigmas, weights, out)
+        run = mixture_density_parallel if parallel and positions.shape[0] > 1 else mixture_density_kernel
+        run(positions, centres, model.sigmas, weights, out)
         return out
     return mixture_density(positions, centres, model.sigmas, weights)
 
@@ -399,17 +401,20 @@ def observe(
     weights: FloatArray,
     cycle: FloatArray,
     centroids: FloatArray | None,
+    parallel: bool = False,
 ) -> NDArray[np.float32]:
     """Observations (B, n, obs) float32 (layout: :class:`~flowcov_env.observation.ObservationLayout`).
 
-    ``scales.density_peak`` is one value per copy ((B,)) or shared.
+    ``scales.density_peak`` is one value per copy ((B,)) or shared; ``parallel`` spreads the copies over
+    the cores (the same values).
     """
     positions = eta[..., :2]
-    phi = measured_density(model, positions, centres, weights)
+    phi = measured_density(model, positions, centres, weights, parallel)
     current = model.config.current
     if model.use_kernels:
         w = current_now(model, current_state, t) if current.is_uniform else current.velocity(current_state, positions, t)
-        return build_observations_compiled(model.observation_layout, scales, eta, nu, w, phi, cycle, centroids)
+        return build_observations_compiled(model.observation_layout, scales, eta, nu, w, phi, cycle, centroids,
+                                           parallel)
     w = current.velocity(current_state, positions, t)
     return build_observations(model.observation_layout, scales, eta, nu, w, phi, cycle, centroids)
 

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from flowcov_env._numba import njit
+from flowcov_env._numba import njit, prange
 
 FloatArray = NDArray[np.float64]
 
@@ -125,14 +125,26 @@ class DensityConfig:
 _kernel_value = njit(inline="always")(kernel_value)
 
 
+@njit(inline="always")
+def _mixture_density_copy(b, points, centres, sigmas, weights, out):
+    for p in range(points.shape[1]):
+        total = 0.0
+        for j in range(centres.shape[1]):
+            dx = points[b, p, 0] - centres[b, j, 0]
+            dy = points[b, p, 1] - centres[b, j, 1]
+            total += _kernel_value(dx * dx + dy * dy, sigmas[j]) * weights[b, j]
+        out[b, p] = total
+
+
 @njit
 def mixture_density_kernel(points, centres, sigmas, weights, out):
     """:func:`mixture_density` for one batch axis: points (B, P, 2), centres (B, m, 2), weights (B, m) -> out (B, P)."""
     for b in range(points.shape[0]):
-        for p in range(points.shape[1]):
-            total = 0.0
-            for j in range(centres.shape[1]):
-                dx = points[b, p, 0] - centres[b, j, 0]
-                dy = points[b, p, 1] - centres[b, j, 1]
-                total += _kernel_value(dx * dx + dy * dy, sigmas[j]) * weights[b, j]
-            out[b, p] = total
+        _mixture_density_copy(b, points, centres, sigmas, weights, out)
+
+
+@njit(parallel=True)
+def mixture_density_parallel(points, centres, sigmas, weights, out):
+    """:func:`mixture_density_kernel` with the copies spread over the cores (the same values)."""
+    for b in prange(points.shape[0]):
+        _mixture_density_copy(b, points, centres, sigmas, weights, out)

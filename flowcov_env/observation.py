@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from flowcov_env._numba import njit
+from flowcov_env._numba import njit, prange
 
 FloatArray = NDArray[np.float64]
 
@@ -160,6 +160,58 @@ def build_observations(
 
 
 # ---------------------------------------------------------------------------------------------- compiled
+@njit(inline="always")
+def _observe_copy(b, eta, nu, current, current_stride, density, cycle, centroids, with_centroid, centre, half, relative,
+                  body_scale, current_scale, density_peak, episode_cycles, low, high, offsets, out, distance, order):
+    """Row ``b`` of :func:`_observation_kernel`; ``distance`` and ``order`` are (n,) work arrays."""
+    n = eta.shape[1]
+    time = np.float64(cycle[b]) / episode_cycles
+    for i in range(n):
+        row = out[b, i]
+        px, py = eta[b, i, 0], eta[b, i, 1]
+        values = (
+            (offsets[0], (px - centre[0]) / half[0]), (offsets[0] + 1, (py - centre[1]) / half[1]),
+            (offsets[1], math.cos(eta[b, i, 2])), (offsets[1] + 1, math.sin(eta[b, i, 2])),
+            (offsets[2], nu[b, i, 0] / body_scale[0]), (offsets[2] + 1, nu[b, i, 1] / body_scale[1]),
+            (offsets[2] + 2, nu[b, i, 2] / body_scale[2]),
+            (offsets[3], current[b, i * current_stride, 0] / current_scale),
+            (offsets[3] + 1, current[b, i * current_stride, 1] / current_scale),
+            (offsets[4], density[b, i] / density_peak[b]),
+            (offsets[6], time),
+        )
+        for column, value in values:
+            row[column] = min(max(np.float32(value), low[column]), high[column])
+        # the others, nearest first, ties by index (the reference's stable argsort)
+        count = 0
+        for j in range(n):
+            if j == i:
+                continue
+            dx = eta[b, j, 0] - px
+            dy = eta[b, j, 1] - py
+            d = dx * dx + dy * dy
+            k = count
+            while k > 0 and distance[k - 1] > d:
+                distance[k] = distance[k - 1]
+                order[k] = order[k - 1]
+                k -= 1
+            distance[k] = d
+            order[k] = j
+            count += 1
+        for k in range(n - 1):
+            j = order[k]
+            column = offsets[5] + 2 * k
+            value_x = np.float32((eta[b, j, 0] - px) / relative)
+            value_y = np.float32((eta[b, j, 1] - py) / relative)
+            row[column] = min(max(value_x, low[column]), high[column])
+            row[column + 1] = min(max(value_y, low[column + 1]), high[column + 1])
+        if with_centroid:
+            column = offsets[7]
+            value_x = np.float32((centroids[b, i, 0] - px) / relative)
+            value_y = np.float32((centroids[b, i, 1] - py) / relative)
+            row[column] = min(max(value_x, low[column]), high[column])
+            row[column + 1] = min(max(value_y, low[column + 1]), high[column + 1])
+
+
 @njit
 def _observation_kernel(eta, nu, current, current_stride, density, cycle, centroids, with_centroid, centre, half, relative,
                         body_scale, current_scale, density_peak, episode_cycles, low, high, offsets, out):
@@ -173,51 +225,22 @@ def _observation_kernel(eta, nu, current, current_stride, density, cycle, centro
     distance = np.empty(n)
     order = np.empty(n, dtype=np.int64)
     for b in range(eta.shape[0]):
-        time = np.float64(cycle[b]) / episode_cycles
-        for i in range(n):
-            row = out[b, i]
-            px, py = eta[b, i, 0], eta[b, i, 1]
-            values = (
-                (offsets[0], (px - centre[0]) / half[0]), (offsets[0] + 1, (py - centre[1]) / half[1]),
-                (offsets[1], math.cos(eta[b, i, 2])), (offsets[1] + 1, math.sin(eta[b, i, 2])),
-                (offsets[2], nu[b, i, 0] / body_scale[0]), (offsets[2] + 1, nu[b, i, 1] / body_scale[1]),
-                (offsets[2] + 2, nu[b, i, 2] / body_scale[2]),
-                (offsets[3], current[b, i * current_stride, 0] / current_scale),
-                (offsets[3] + 1, current[b, i * current_stride, 1] / current_scale),
-                (offsets[4], density[b, i] / density_peak[b]),
-                (offsets[6], time),
-            )
-            for column, value in values:
-                row[column] = min(max(np.float32(value), low[column]), high[column])
-            # the others, nearest first, ties by index (the reference's stable argsort)
-            count = 0
-            for j in range(n):
-                if j == i:
-                    continue
-                dx = eta[b, j, 0] - px
-                dy = eta[b, j, 1] - py
-                d = dx * dx + dy * dy
-                k = count
-                while k > 0 and distance[k - 1] > d:
-                    distance[k] = distance[k - 1]
-                    order[k] = order[k - 1]
-                    k -= 1
-                distance[k] = d
-                order[k] = j
-                count += 1
-            for k in range(n - 1):
-                j = order[k]
-                column = offsets[5] + 2 * k
-                value_x = np.float32((eta[b, j, 0] - px) / relative)
-                value_y = np.float32((eta[b, j, 1] - py) / relative)
-                row[column] = min(max(value_x, low[column]), high[column])
-                row[column + 1] = min(max(value_y, low[column + 1]), high[column + 1])
-            if with_centroid:
-                column = offsets[7]
-                value_x = np.float32((centroids[b, i, 0] - px) / relative)
-                value_y = np.float32((centroids[b, i, 1] - py) / relative)
-                row[column] = min(max(value_x, low[column]), high[column])
-                row[column + 1] = min(max(value_y, low[column + 1]), high[column + 1])
+        _observe_copy(b, eta, nu, current, current_stride, density, cycle, centroids, with_centroid, centre, half,
+                      relative, body_scale, current_scale, density_peak, episode_cycles, low, high, offsets, out,
+                      distance, order)
+
+
+@njit(parallel=True)
+def _observation_parallel(eta, nu, current, current_stride, density, cycle, centroids, with_centroid, centre, half,
+                          relative, body_scale, current_scale, density_peak, episode_cycles, low, high, offsets, out):
+    """:func:`_observation_kernel` with the copies spread over the cores (the same values)."""
+    n = eta.shape[1]
+    for b in prange(eta.shape[0]):
+        distance = np.empty(n)
+        order = np.empty(n, dtype=np.int64)
+        _observe_copy(b, eta, nu, current, current_stride, density, cycle, centroids, with_centroid, centre, half,
+                      relative, body_scale, current_scale, density_peak, episode_cycles, low, high, offsets, out,
+                      distance, order)
 
 
 def build_observations_compiled(
@@ -229,8 +252,10 @@ def build_observations_compiled(
     density: FloatArray,
     cycle: FloatArray,
     centroids: FloatArray | None = None,
+    parallel: bool = False,
 ) -> NDArray[np.float32]:
-    """:func:`build_observations` through the compiled kernel, for arrays with one batch axis (B, n, ·).
+    """:func:`build_observations` through the compiled kernel, for arrays with one batch axis (B, n, ·);
+    ``parallel`` spreads the copies over the cores.
 
     ``current`` is (B, n, 2) or, for a uniform current, (B, 2); ``cycle`` and a per-copy ``density_peak``
     are (B,). Same values as the reference (tested); needs numba.
@@ -251,7 +276,8 @@ def build_observations_compiled(
     if cycle.shape != (batch,):
         cycle = np.full(batch, float(cycle))
     out = np.empty((batch, n, layout.size), dtype=np.float32)
-    _observation_kernel(eta, nu, current, stride, density, cycle,
+    run = _observation_parallel if parallel and batch > 1 else _observation_kernel
+    run(eta, nu, current, stride, density, cycle,
                         centroids if with_centroid else eta[..., :2], with_centroid,
                         np.asarray(scales.centre_m, dtype=np.float64), np.asarray(scales.half_extent_m, dtype=np.float64),
                         float(scales.relative_m), np.array([scales.speed_mps, scales.speed_mps, scales.yaw_rate_radps]),
