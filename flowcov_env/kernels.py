@@ -6,25 +6,30 @@ to the numpy reference implementations (:func:`flowcov_env.metric.travel_cost`,
 does not apply. Every kernel takes a leading batch axis ``B`` (copies of an environment); the ``*_serial``
 and ``*_parallel`` entry points differ only in looping over the copies with ``range`` or ``prange``.
 
-The partition kernel (:func:`partition_serial`) computes, in one pass over the grid, what
+The warped partition kernel (:func:`partition_serial`) computes, in one pass over the grid, what
 ``travel_cost`` + ``cell_statistics`` compute from a materialised ``(n, C)`` cost array: labels, masses,
 first moments and cell costs. It never evaluates a vessel at a grid point where that vessel provably
 cannot win: the grid is cut into small tiles, each vessel gets a lower and an upper bound of its travel
-cost over each tile, and only vessels whose lower bound does not exceed the least upper bound are
+time over each tile, and only vessels whose lower bound does not exceed the least upper bound are
 evaluated there (exactly, the same formulas as the reference). The bounds are rigorous:
 
-* Euclidean, f = ‖q − p‖²: the distance from p to the tile's bounding box, and to its farthest corner.
-* Warped, f = (U·T)²: the frozen-current time T₀(d) (the current held at w₀ = w(t)) is the gauge of the
-  disc of radius U centred at w₀, convex and 1/(U − ‖w₀‖)-Lipschitz, so over a tile of half-diagonal r
-  around z it lies in [T₀(z) − ‖∇T₀(z)‖r, T₀(z) + r/(U − ‖w₀‖)] (and above dist(p, tile)/(U + ‖w₀‖)).
-  The fixed-point iterates T_k = T(d, m(T_{k−1})) use the mean current over the trip m(τ) = D(τ)/τ; with
+* the frozen-current time T₀(d) (the current held at w₀ = w(t)) is the gauge of the disc of radius U
+  centred at w₀, convex and 1/(U − ‖w₀‖)-Lipschitz, so over a tile of half-diagonal r around z it lies in
+  [T₀(z) − ‖∇T₀(z)‖r, T₀(z) + r/(U − ‖w₀‖)] (and above dist(p, tile)/(U + ‖w₀‖));
+* the fixed-point iterates T_k = T(d, m(T_{k−1})) use the mean current over the trip m(τ) = D(τ)/τ; with
   ε(τ) ≥ sup_{τ' ≤ τ} ‖m(τ') − w₀‖ the ground speed changes by at most κε, κ = U/√(U² − W²) (W ≥ every
   ‖m‖), so every iterate lies in [T₀/(1 + η), T₀/(1 − η)] with η = κε/(U − ‖w₀‖), by induction over k once
-  the upper end is a fixed point of hi = T₀,hi/(1 − η(hi)).
+  the upper end is a fixed point of hi = T₀,hi/(1 − η(hi)). The band row of each vessel and tile is read
+  from a per-copy table of bins in T₀,hi (each bin takes the row of its upper edge: the rows only widen).
+
+Where time goes (1,024 copies × 8 vessels × 32², default scenario, one core, about 70 ms a call): the
+three fixed-point iterations of the likeliest owner over each tile (two degree-5 polynomials, a square root
+and a division per point and iteration; a vectorised loop) are about a third; T₀, the reachability tests,
+the lists and the sums the rest. The iterations alone have a floor of about 15 ns per point on this
+machine's AVX2 (square root and division throughput), 15 ms a call.
 
 For the Euclidean metric, :class:`flowcov_env.fastpath.FastPartition` calls :func:`euclidean_serial` (a
-brute-force pass point by point, cheaper than the tiles' bookkeeping at these sizes) instead; the tile
-kernel's Euclidean branch is kept for direct callers.
+brute-force pass point by point, cheaper than tiles at these sizes) instead.
 
 The mean current m(τ) enters the kernel as polynomial panels (degree PANEL_COEFFS − 1 in the local
 variable s ∈ [−1, 1]); panel j covers τ ∈ [jΔ, (j + 2)Δ], so every tile whose iterates span less than Δ
