@@ -27,7 +27,7 @@ import sys
 import time
 from typing import Any
 
-__all__ = ["bench_single", "bench_batched", "main", "numba_threads"]
+__all__ = ["bench_single", "bench_batched", "bench_breakdown", "main", "numba_threads"]
 
 
 def numba_threads() -> int:
@@ -109,6 +109,44 @@ def bench_batched(num_envs: int = 64, grid_cells: int = 32, n_vessels: int = 8, 
     )
 
 
+def bench_breakdown(num_envs: int = 1024, grid_cells: int = 32, scenario: str = "default", parallel: bool = False,
+                    seconds: float = 3.0, seed: int = 0) -> dict[str, float]:
+    """Where one batched step's time goes: ms per call of the integrator, the partition and the
+    observation (each called on the state of a running episode, as ``step`` calls them) and of the whole
+    ``step``; "rest" is the step minus the three (rewards, bookkeeping, infos)."""
+    import numpy as np
+
+    from flowcov_env import core
+    from flowcov_env.batched import BatchedFlowCoverageEnv
+
+    env = BatchedFlowCoverageEnv(num_envs, scenario=scenario, grid_cells=grid_cells, parallel=parallel)
+    env.reset(seed=seed)
+    rng = np.random.default_rng(seed)
+    actions = rng.uniform(-1, 1, (8, num_envs, env.n_agents, 2))
+    for k in range(8):
+        env.step(actions[k])
+    model = env._model
+    stages = {
+        "integrate": lambda: core.integrate(model, env._eta, env._nu, env._coefficients, actions[0], env._current_state,
+                                            env.time, parallel=env.parallel),
+        "partition": lambda: core.partition(model, env._eta[..., :2], env._density, env._current_state, env.time,
+                                            parallel=env.parallel),
+        "observe": env._observe,
+        "step": lambda: env.step(actions[1]),
+    }
+    timings = {}
+    window = seconds / len(stages)
+    for name, call in stages.items():
+        call()
+        count, start = 0, time.perf_counter()
+        while count < 3 or time.perf_counter() - start < window:
+            call()
+            count += 1
+        timings[name] = 1e3 * (time.perf_counter() - start) / count
+    timings["rest"] = timings["step"] - timings["integrate"] - timings["partition"] - timings["observe"]
+    return timings
+
+
 def _run(job: tuple[str, dict[str, Any]], in_process: bool, timeout: float) -> Any:
     """One measurement, in a spawned worker unless ``in_process``; None when a peer is not installed."""
     from benchmarks import peers
@@ -186,6 +224,19 @@ def main(argv: list[str] | None = None) -> int:
         scaling.append((8, grid, _run(("bench_batched", {**base, "num_envs": 64, "grid_cells": grid, "n_vessels": 8,
                                                           "name": f"scaling n=8 {grid}²"}), args.in_process, 600)))
 
+    breakdowns: list[tuple[str, dict[str, float]]] = []
+    if not quick:
+        for label, kwargs in (("default, 1 thread", {}), (f"default, {threads} threads", {"parallel": True}),
+                              ("still_water, 1 thread", {"scenario": "still_water"})):
+            if "threads" in label and threads <= 1:
+                continue
+            job = {"seconds": seconds, "seed": args.seed, "num_envs": batches[-1], "grid_cells": 32, **kwargs}
+            if args.in_process:
+                breakdowns.append((label, bench_breakdown(**job)))
+            else:
+                breakdowns.append((label, peers.run_in_subprocess("benchmarks.bench_env:bench_breakdown", job,
+                                                                  timeout=600)["result"]))
+
     # ------------------------------------------------------------------ report
     lines = ["| env | agents | batch | env-steps/s | agent-steps/s | × MPE2 (env-steps) | × VMAS (agent-steps) "
              "| reset ms | peak RSS MiB |", "|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
@@ -205,6 +256,13 @@ def main(argv: list[str] | None = None) -> int:
             continue
         micro = 1e6 / r.env_steps_per_s
         print(f"| {n} | {grid}² | {n * grid * grid:,} | {micro:,.1f} | {1e3 * micro / (n * grid * grid):.2f} |")
+    if breakdowns:
+        print(f"\nStep breakdown (batched env, B = {batches[-1]:,}, 32²): ms per call\n")
+        print("| configuration | integrate | partition | observe | rest | whole step |")
+        print("|---|---:|---:|---:|---:|---:|")
+        for label, t in breakdowns:
+            print(f"| {label} | {t['integrate']:.2f} | {t['partition']:.2f} | {t['observe']:.2f} | {t['rest']:.2f} "
+                  f"| {t['step']:.2f} |")
     targets = []
     if mpe and single:
         targets.append(f"single env / MPE2 = {single.env_steps_per_s / mpe.env_steps_per_s:.1f}× (target ≥ 5×)")
