@@ -53,6 +53,9 @@ PANEL_COEFFS = 6
 #: Band-row bins per panel width Δ (finer bins: band factors closer to each tile's own).
 BINS_PER_PANEL = 4
 
+#: Chunks of copies the parallel kernels hand to the threads (each chunk allocates its work arrays once).
+PARALLEL_CHUNKS = 64
+
 #: Relative safety margin on the tile bounds (rounding in the bound arithmetic itself).
 BOUND_MARGIN = 1e-9
 
@@ -218,8 +221,7 @@ def _band_bins(band_up, n_panels, delta, bins_per_panel, out):
 @njit(fastmath={"contract"})
 def _partition_one(b, positions, tile_x, tile_y, tile_start, tile_box, tile_radius, tile_point, density,
                    cell_area, speed, iterations, w0, panels, panel_ok, n_panels, delta, band_up, band_dn,
-                   labels, masses, centroids, cell_costs, unreachable, status, scratch, index, point_list, list_time,
-                   tile_label, tile_cost, bins):
+                   labels, masses, centroids, cell_costs, unreachable, status, work, bins_of):
     """Warped partition and statistics of copy ``b``; writes row ``b`` of the outputs.
 
     Per tile: bounds of every vessel's time over the tile; the vessels whose lower bound does not exceed
@@ -232,9 +234,11 @@ def _partition_one(b, positions, tile_x, tile_y, tile_start, tile_box, tile_radi
     Least costs and labels are kept per point (tile order, ties to the lowest index as argmin), and the
     masses, first moments and cell costs are summed in one pass over the copy's points at the end.
 
-    ``scratch`` (6, largest tile), ``index`` (largest tile,), ``point_list`` / ``list_time`` (n, largest
-    tile), ``tile_label`` / ``tile_cost`` (C,) and ``bins`` are work arrays.
+    ``work`` is the tuple of work arrays of :func:`_work_arrays`; its band bins were last filled for copy
+    ``bins_of`` (−1: never) and are reused when this copy's band table is the same (copies in lockstep).
+    Returns the copy whose bins ``work`` now holds.
     """
+    scratch, index, point_list, list_time, tile_label, tile_cost, bins, per_vessel, per_vessel_int, sums = work
     n = positions.shape[1]
     n_tiles = tile_start.shape[0] - 1
     speed_sq = speed * speed
@@ -244,14 +248,14 @@ def _partition_one(b, positions, tile_x, tile_y, tile_start, tile_box, tile_radi
     gx = scratch[3]
     gy = scratch[4]
     gt = scratch[5]
-    lo = np.empty(n)
-    hi = np.empty(n)
-    upper = np.empty(n)
-    lower = np.empty(n)
-    candidates = np.empty(n, dtype=np.int64)
-    list_size = np.empty(n, dtype=np.int64)
-    vx = np.empty(n)
-    vy = np.empty(n)
+    lo = per_vessel[0]
+    hi = per_vessel[1]
+    upper = per_vessel[2]
+    lower = per_vessel[3]
+    vx = per_vessel[4]
+    vy = per_vessel[5]
+    candidates = per_vessel_int[0]
+    list_size = per_vessel_int[1]
     w0x = w0[b, 0]
     w0y = w0[b, 1]
     w0n = math.sqrt(w0x * w0x + w0y * w0y)
@@ -263,8 +267,9 @@ def _partition_one(b, positions, tile_x, tile_y, tile_start, tile_box, tile_radi
     lipschitz = 1.0 / (speed - w0n) if prune else math.inf
     inv_fast = 1.0 / (speed + w0n)
     iterate = iterations > 0
-    if iterate:
+    if iterate and not _same_bands(bins_of, b, n_panels, delta, band_up):
         _band_bins(up, copy_panels, copy_delta, BINS_PER_PANEL, bins)
+        bins_of = b
     inv_bin = BINS_PER_PANEL / copy_delta
     last_bin = min(bins.shape[0], (copy_panels + 1) * BINS_PER_PANEL)
     flags = 0
@@ -384,56 +389,51 @@ def _partition_one(b, positions, tile_x, tile_y, tile_start, tile_box, tile_radi
         for k in range(size):
             tile_cost[k0 + k] = best[k]
     _accumulate(b, positions, tile_x, tile_y, tile_point, density, cell_area, tile_label, tile_cost, labels,
-                masses, centroids, cell_costs, unreachable)
+                masses, centroids, cell_costs, unreachable, sums)
     status[b] = flags
+    return bins_of
+
+
+@njit(inline="always")
+def _same_bands(other, b, n_panels, delta, band_up):
+    """Whether copy ``other`` (−1: none) has the band table of copy ``b``."""
+    if other < 0 or n_panels[other] != n_panels[b] or delta[other] != delta[b]:
+        return False
+    for row in range(n_panels[b] + 1):
+        if band_up[other, row] != band_up[b, row]:
+            return False
+    return True
 
 
 @njit(inline="always")
 def _accumulate(b, positions, tile_x, tile_y, tile_point, density, cell_area, tile_label, tile_cost, labels,
-                masses, centroids, cell_costs, unreachable):
+                masses, centroids, cell_costs, unreachable, sums):
     """Masses, centroids, cell costs and the unreachable mass of copy ``b`` from its per-point labels and
-    costs (tile order), and the labels in grid order. Sums run in registers while the owner stays the
-    same (neighbouring points mostly share one), so no add waits on a store."""
+    costs (tile order), and the labels in grid order; ``sums`` is an (n, 4) work array."""
     n = positions.shape[1]
     for i in range(n):
-        masses[b, i] = 0.0
-        cell_costs[b, i] = 0.0
-        centroids[b, i, 0] = 0.0
-        centroids[b, i, 1] = 0.0
+        for column in range(4):
+            sums[i, column] = 0.0
     missing = 0.0
-    owner = -1
-    mass = 0.0
-    first_x = 0.0
-    first_y = 0.0
-    cost = 0.0
-    for k in range(tile_point.shape[0] + 1):
-        label = tile_label[k] if k < tile_point.shape[0] else -2
-        if label != owner:  # flush the run
-            if owner >= 0:
-                masses[b, owner] += mass
-                centroids[b, owner, 0] += first_x
-                centroids[b, owner, 1] += first_y
-                cell_costs[b, owner] += cost
-            elif owner == -1:
-                missing += mass
-            owner = label
-            mass = 0.0
-            first_x = 0.0
-            first_y = 0.0
-            cost = 0.0
-        if label == -2:
-            break
+    for k in range(tile_point.shape[0]):
         point = tile_point[k]
-        labels[b, point] = label
+        owner = tile_label[k]
+        labels[b, point] = owner
         weight = density[b, point] * cell_area
-        mass += weight
-        first_x += weight * tile_x[k]
-        first_y += weight * tile_y[k]
-        cost += weight * tile_cost[k] if label >= 0 else 0.0
+        if owner >= 0:
+            sums[owner, 0] += weight
+            sums[owner, 1] += weight * tile_x[k]
+            sums[owner, 2] += weight * tile_y[k]
+            sums[owner, 3] += weight * tile_cost[k]
+        else:
+            missing += weight
     for i in range(n):
-        if masses[b, i] > 0.0:
-            centroids[b, i, 0] /= masses[b, i]
-            centroids[b, i, 1] /= masses[b, i]
+        mass = sums[i, 0]
+        masses[b, i] = mass
+        cell_costs[b, i] = sums[i, 3]
+        if mass > 0.0:
+            centroids[b, i, 0] = sums[i, 1] / mass
+            centroids[b, i, 1] = sums[i, 2] / mass
         else:  # an empty cell's centroid is the vessel itself
             centroids[b, i, 0] = positions[b, i, 0]
             centroids[b, i, 1] = positions[b, i, 1]
@@ -442,6 +442,7 @@ def _accumulate(b, positions, tile_x, tile_y, tile_point, density, cell_area, ti
 
 @njit(inline="always")
 def _work_arrays(n, tile_start, n_cells, n_panels):
+    """The work arrays of :func:`_partition_one`, sized for the largest tile and the longest panel table."""
     largest = 0
     for tile in range(tile_start.shape[0] - 1):
         largest = max(largest, tile_start[tile + 1] - tile_start[tile])
@@ -450,7 +451,8 @@ def _work_arrays(n, tile_start, n_cells, n_panels):
         most_panels = max(most_panels, n_panels[b])
     return (np.empty((6, largest)), np.empty(largest, dtype=np.int64), np.empty((n, largest), dtype=np.int64),
             np.empty((n, largest)), np.empty(n_cells, dtype=np.int64), np.empty(n_cells),
-            np.empty((most_panels + 1) * BINS_PER_PANEL, dtype=np.int64))
+            np.empty((most_panels + 1) * BINS_PER_PANEL, dtype=np.int64), np.empty((6, n)),
+            np.empty((2, n), dtype=np.int64), np.empty((n, 4)))
 
 
 @njit
@@ -458,28 +460,30 @@ def partition_serial(positions, tile_x, tile_y, tile_start, tile_box, tile_radiu
                      speed, iterations, w0, panels, panel_ok, n_panels, delta, band_up, band_dn,
                      labels, masses, centroids, cell_costs, unreachable, status):
     """:func:`_partition_one` for every copy, one after the other."""
-    scratch, index, point_list, list_time, tile_label, tile_cost, bins = _work_arrays(
-        positions.shape[1], tile_start, tile_x.shape[0], n_panels)
+    work = _work_arrays(positions.shape[1], tile_start, tile_x.shape[0], n_panels)
+    bins_of = -1
     for b in range(positions.shape[0]):
-        _partition_one(b, positions, tile_x, tile_y, tile_start, tile_box, tile_radius, tile_point, density,
-                       cell_area, speed, iterations, w0, panels, panel_ok, n_panels, delta, band_up, band_dn,
-                       labels, masses, centroids, cell_costs, unreachable, status, scratch, index, point_list,
-                       list_time, tile_label, tile_cost, bins)
+        bins_of = _partition_one(b, positions, tile_x, tile_y, tile_start, tile_box, tile_radius, tile_point, density,
+                                 cell_area, speed, iterations, w0, panels, panel_ok, n_panels, delta, band_up,
+                                 band_dn, labels, masses, centroids, cell_costs, unreachable, status, work, bins_of)
 
 
 @njit(parallel=True)
 def partition_parallel(positions, tile_x, tile_y, tile_start, tile_box, tile_radius, tile_point, density,
                        cell_area, speed, iterations, w0, panels, panel_ok, n_panels, delta, band_up, band_dn,
                        labels, masses, centroids, cell_costs, unreachable, status):
-    """:func:`_partition_one` for every copy, the copies spread over the cores (each copy's arithmetic is
-    the serial one: the results are bit-identical to :func:`partition_serial`)."""
-    for b in prange(positions.shape[0]):
-        scratch, index, point_list, list_time, tile_label, tile_cost, bins = _work_arrays(
-            positions.shape[1], tile_start, tile_x.shape[0], n_panels)
-        _partition_one(b, positions, tile_x, tile_y, tile_start, tile_box, tile_radius, tile_point, density,
-                       cell_area, speed, iterations, w0, panels, panel_ok, n_panels, delta, band_up, band_dn,
-                       labels, masses, centroids, cell_costs, unreachable, status, scratch, index, point_list,
-                       list_time, tile_label, tile_cost, bins)
+    """:func:`_partition_one` for every copy, the copies spread over the cores in contiguous chunks (each
+    copy's arithmetic is the serial one: the results are bit-identical to :func:`partition_serial`)."""
+    batch = positions.shape[0]
+    chunks = min(batch, PARALLEL_CHUNKS)
+    for chunk in prange(chunks):
+        work = _work_arrays(positions.shape[1], tile_start, tile_x.shape[0], n_panels)
+        bins_of = -1
+        for b in range(chunk * batch // chunks, (chunk + 1) * batch // chunks):
+            bins_of = _partition_one(b, positions, tile_x, tile_y, tile_start, tile_box, tile_radius, tile_point,
+                                     density, cell_area, speed, iterations, w0, panels, panel_ok, n_panels, delta,
+                                     band_up, band_dn, labels, masses, centroids, cell_costs, unreachable, status,
+                                     work, bins_of)
 
 
 @njit(fastmath={"reassoc", "nsz", "contract"}, inline="always")
