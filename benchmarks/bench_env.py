@@ -13,7 +13,9 @@ window; resets inside the window count against throughput):
 * the peers: PettingZoo MPE2 ``simple_spread_v4`` (N = 8) and VMAS ``simple_spread`` (8 agents, 1,024
   envs, CPU), skipped with a note when not installed (``pip install mpe2 vmas``);
 * how the step time grows with the vessels (4, 8, 16, 32 at 64²) and with the grid (32², 64², 128² at
-  n = 8), on the batched env with B = 64 so that Python overhead does not hide the work.
+  n = 8), on the batched env with B = 64 so that Python overhead does not hide the work;
+* where one batched step's time goes (:func:`bench_breakdown`: integrator, partition, observation, rest) at
+  1,024 copies × 32², and the arithmetic floor of the warped partition (:func:`bench_iteration_floor`).
 
 The table prints env-steps/s, agent-steps/s, the ratios to the peers, the mean reset time (a full-batch
 reset for batched envs, as VMAS's), and the peak RSS increase of the worker (imports included).
@@ -27,7 +29,7 @@ import sys
 import time
 from typing import Any
 
-__all__ = ["bench_single", "bench_batched", "bench_breakdown", "main", "numba_threads"]
+__all__ = ["bench_single", "bench_batched", "bench_breakdown", "bench_iteration_floor", "main", "numba_threads"]
 
 
 def numba_threads() -> int:
@@ -147,6 +149,44 @@ def bench_breakdown(num_envs: int = 1024, grid_cells: int = 32, scenario: str = 
     return timings
 
 
+def bench_iteration_floor(num_envs: int = 1024, grid_cells: int = 32, seconds: float = 2.0, seed: int = 0) -> dict[str, float]:
+    """The arithmetic floor of the warped partition: for every point of every copy, one vessel's
+    frozen-current time T₀ and the default scenario's three fixed-point iterations on a fixed panel (two
+    degree-5 polynomials, a square root and a division each), in one vectorised loop, nothing else (no
+    pruning, no other vessel, no sums). Returns ms per call of B × cells points, and ns per point."""
+    import numpy as np
+
+    from flowcov_env import kernels
+    from flowcov_env._numba import njit
+
+    @njit(fastmath={"contract"})
+    def owner_times(dx, dy, out, w0x, w0y, speed_sq, iterations, coefficients, centre, inv_half):
+        c = coefficients
+        for k in range(dx.shape[0]):
+            out[k] = kernels._travel_time(dx[k], dy[k], dx[k] * dx[k] + dy[k] * dy[k], w0x, w0y, speed_sq)
+        for _ in range(iterations):
+            for k in range(dx.shape[0]):
+                s = (out[k] - centre) * inv_half
+                mx = kernels._horner(c[0], c[1], c[2], c[3], c[4], c[5], s)
+                my = kernels._horner(c[6], c[7], c[8], c[9], c[10], c[11], s)
+                out[k] = kernels._travel_time(dx[k], dy[k], dx[k] * dx[k] + dy[k] * dy[k], mx, my, speed_sq)
+
+    rng = np.random.default_rng(seed)
+    points = grid_cells * grid_cells
+    dx, dy = rng.uniform(-30.0, 30.0, (2, points))  # one copy's offsets, reused: the data stays in cache
+    out = np.empty(points)
+    coefficients = np.array([0.12, 1e-3, 1e-5, 0, 0, 0, 0.05, 1e-3, 1e-5, 0, 0, 0], dtype=np.float64)
+    args = (dx, dy, out, 0.12, 0.05, 1.0, 3, coefficients, 20.0, 0.05)
+    owner_times(*args)
+    calls, start = 0, time.perf_counter()
+    while calls < 3 or time.perf_counter() - start < seconds:
+        for _ in range(num_envs):
+            owner_times(*args)
+        calls += 1
+    per_call = (time.perf_counter() - start) / calls
+    return {"ms_per_call": 1e3 * per_call, "ns_per_point": 1e9 * per_call / (num_envs * points)}
+
+
 def _run(job: tuple[str, dict[str, Any]], in_process: bool, timeout: float) -> Any:
     """One measurement, in a spawned worker unless ``in_process``; None when a peer is not installed."""
     from benchmarks import peers
@@ -237,6 +277,12 @@ def main(argv: list[str] | None = None) -> int:
                 breakdowns.append((label, peers.run_in_subprocess("benchmarks.bench_env:bench_breakdown", job,
                                                                   timeout=600)["result"]))
 
+    floor = None
+    if not quick:
+        job = {"seconds": min(seconds, 2.0), "seed": args.seed, "num_envs": batches[-1], "grid_cells": 32}
+        floor = (bench_iteration_floor(**job) if args.in_process else
+                 peers.run_in_subprocess("benchmarks.bench_env:bench_iteration_floor", job, timeout=600)["result"])
+
     # ------------------------------------------------------------------ report
     lines = ["| env | agents | batch | env-steps/s | agent-steps/s | × MPE2 (env-steps) | × VMAS (agent-steps) "
              "| reset ms | peak RSS MiB |", "|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
@@ -263,6 +309,10 @@ def main(argv: list[str] | None = None) -> int:
         for label, t in breakdowns:
             print(f"| {label} | {t['integrate']:.2f} | {t['partition']:.2f} | {t['observe']:.2f} | {t['rest']:.2f} "
                   f"| {t['step']:.2f} |")
+    if floor:
+        print(f"\nArithmetic floor of the warped partition at B = {batches[-1]:,}, 32² (one vessel's T₀ and three "
+              f"fixed-point iterations at every point, one core, nothing else): {floor['ms_per_call']:.1f} ms per call, "
+              f"{floor['ns_per_point']:.1f} ns per point")
     targets = []
     if mpe and single:
         targets.append(f"single env / MPE2 = {single.env_steps_per_s / mpe.env_steps_per_s:.1f}× (target ≥ 5×)")

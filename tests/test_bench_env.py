@@ -1,0 +1,27 @@
+"""The benchmark's own measurements run and report consistent figures (no timings are asserted)."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from benchmarks.bench_env import bench_breakdown, bench_iteration_floor
+from flowcov_env._numba import HAVE_NUMBA
+
+
+@pytest.mark.parametrize("parallel", [False, True])
+def test_step_breakdown_parts_add_up_to_the_step(parallel):
+    timings = bench_breakdown(num_envs=4, grid_cells=16, parallel=parallel, seconds=0.05)
+    assert set(timings) == {"integrate", "partition", "observe", "step", "rest"}
+    assert all(math.isfinite(value) for value in timings.values())
+    assert min(timings["integrate"], timings["partition"], timings["observe"], timings["step"]) > 0.0
+    parts = timings["integrate"] + timings["partition"] + timings["observe"]
+    assert timings["rest"] == pytest.approx(timings["step"] - parts)
+
+
+@pytest.mark.skipif(not HAVE_NUMBA, reason="the floor is a compiled loop")
+def test_iteration_floor_reports_per_call_and_per_point():
+    floor = bench_iteration_floor(num_envs=2, grid_cells=8, seconds=0.01)
+    assert floor["ms_per_call"] > 0.0
+    assert floor["ns_per_point"] == pytest.approx(1e6 * floor["ms_per_call"] / (2 * 64))
