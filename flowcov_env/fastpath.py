@@ -67,11 +67,12 @@ class TileLayout:
 
 
 def default_tile_cells(grid: Grid, n_vessels: int) -> int:
-    """Tile side in grid points: about a third of a vessel's mean cell side, within [2, 16]."""
+    """Tile side in grid points: half a vessel's mean cell side, within [2, 9] (the best measured for 4–32
+    vessels on 32²–128² grids: smaller tiles cost more bookkeeping, larger ones more candidates)."""
     x_min, x_max, y_min, y_max = grid.region
     cell_side = math.sqrt((x_max - x_min) * (y_max - y_min) / max(n_vessels, 1))
     spacing = max((x_max - x_min) / grid.cells_x, (y_max - y_min) / grid.cells_y)
-    return int(min(16, max(2, round(cell_side / (3.0 * spacing)))))
+    return int(min(9, max(2, round(cell_side / (2.0 * spacing)))))
 
 
 @functools.lru_cache(maxsize=64)

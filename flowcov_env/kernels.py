@@ -248,6 +248,9 @@ def _partition_one(b, positions, tile_x, tile_y, tile_start, tile_box, tile_radi
     gx = scratch[3]
     gy = scratch[4]
     gt = scratch[5]
+    owner_x = scratch[6]
+    owner_y = scratch[7]
+    owner_final = scratch[8]
     lo = per_vessel[0]
     hi = per_vessel[1]
     upper = per_vessel[2]
@@ -319,6 +322,8 @@ def _partition_one(b, positions, tile_x, tile_y, tile_start, tile_box, tile_radi
             value = _travel_time(dx, dy, dx * dx + dy * dy, w0x, w0y, speed_sq)
             owner_time[k] = value
             ceiling[k] = value * factor if prune else math.inf
+            owner_x[k] = dx  # the likeliest's offsets, for its iterations below
+            owner_y[k] = dy
         # the others where they may reach a point in time: compact lists (point index, T₀)
         highest = 0.0
         for k in range(size):
@@ -352,32 +357,29 @@ def _partition_one(b, positions, tile_x, tile_y, tile_start, tile_box, tile_radi
             i = candidates[c]
             if c == likeliest:
                 for k in range(size):
-                    gx[k] = tile_x[k0 + k] - vx[i]
-                    gy[k] = tile_y[k0 + k] - vy[i]
-                    gt[k] = owner_time[k]
+                    owner_final[k] = owner_time[k]
                 if iterate:
-                    flags |= _iterate(gx, gy, gt, size, w0x, w0y, speed_sq, iterations, lo[i], hi[i], panels,
-                                      panel_ok, b, copy_panels, copy_delta)
+                    flags |= _iterate(owner_x, owner_y, owner_final, size, w0x, w0y, speed_sq, iterations, lo[i], hi[i],
+                                      panels, panel_ok, b, copy_panels, copy_delta)
                 shrink = lower[i]
                 for k in range(size):
-                    cost = (speed * gt[k]) * (speed * gt[k])
+                    cost = (speed * owner_final[k]) * (speed * owner_final[k])
                     better = (cost < best[k]) & (owner_time[k] * shrink <= ceiling[k])
                     best[k] = cost if better else best[k]
                     tile_label[k0 + k] = i if better else tile_label[k0 + k]
                 continue
             m = 0
-            for q in range(list_size[c]):
+            shrink = lower[i]
+            for q in range(list_size[c]):  # branch-free: a slot is kept only where the band reaches the ceiling
                 k = point_list[c, q]
-                if list_time[c, q] * lower[i] <= ceiling[k]:
-                    index[m] = k
-                    gt[m] = list_time[c, q]
-                    m += 1
+                index[m] = k
+                gt[m] = list_time[c, q]
+                gx[m] = tile_x[k0 + k] - vx[i]
+                gy[m] = tile_y[k0 + k] - vy[i]
+                m += list_time[c, q] * shrink <= ceiling[k]
             if m == 0:
                 continue
             if iterate:
-                for q in range(m):
-                    gx[q] = tile_x[k0 + index[q]] - vx[i]
-                    gy[q] = tile_y[k0 + index[q]] - vy[i]
                 flags |= _iterate(gx, gy, gt, m, w0x, w0y, speed_sq, iterations, lo[i], hi[i], panels, panel_ok,
                                   b, copy_panels, copy_delta)
             for q in range(m):
@@ -449,7 +451,7 @@ def _work_arrays(n, tile_start, n_cells, n_panels):
     most_panels = 0
     for b in range(n_panels.shape[0]):
         most_panels = max(most_panels, n_panels[b])
-    return (np.empty((6, largest)), np.empty(largest, dtype=np.int64), np.empty((n, largest), dtype=np.int64),
+    return (np.empty((9, largest)), np.empty(largest, dtype=np.int64), np.empty((n, largest), dtype=np.int64),
             np.empty((n, largest)), np.empty(n_cells, dtype=np.int64), np.empty(n_cells),
             np.empty((most_panels + 1) * BINS_PER_PANEL, dtype=np.int64), np.empty((6, n)),
             np.empty((2, n), dtype=np.int64), np.empty((n, 4)))
