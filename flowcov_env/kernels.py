@@ -22,7 +22,7 @@ evaluated there (exactly, the same formulas as the reference). The bounds are ri
   the upper end is a fixed point of hi = T₀,hi/(1 − η(hi)). The band row of each vessel and tile is read
   from a per-copy table of bins in T₀,hi (each bin takes the row of its upper edge: the rows only widen).
 
-Where time goes (1,024 copies × 8 vessels × 32², default scenario, one core, about 70 ms a call): the
+Where time goes (1,024 copies × 8 vessels × 32², default scenario, one core, about 67 ms a call): the
 three fixed-point iterations of the likeliest owner over each tile (two degree-5 polynomials, a square root
 and a division per point and iteration; a vectorised loop) are about a third; T₀, the reachability tests,
 the lists and the sums the rest. The iterations alone have a floor of about 15 ns per point on this
