@@ -120,11 +120,11 @@ class _Tables:
     delta: FloatArray  # (B,) Δ, s
     band_up: FloatArray  # (B, J + 1) 1/(1 − η) per band row, margin included
     band_dn: FloatArray  # (B, J + 1) 1/(1 + η) per band row
+    mean_bounds: FloatArray  # (B, 2) W ≥ every ‖m̃‖ (m/s) and ≥ every ‖dm̃/dτ‖ (m/s²) over the table
     iterations: int  # fixed-point iterations the kernel runs
 
     def take(self, index: NDArray[np.int64]) -> _Tables:
-        return _Tables(self.w0[index], self.panels[index], self.panel_ok[index], self.n_panels[index],
-                       self.delta[index], self.band_up[index], self.band_dn[index], self.iterations)
+        return _Tables(*(getattr(self, name)[index] for name in _FIELDS), self.iterations)
 
 
 def _bands(speed: float, w0_norm: FloatArray, eps_cum: FloatArray, bound: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -194,7 +194,8 @@ class FastPartition:
             tables = self._cache.get(key)
             if tables is None:
                 tables = _Tables(np.zeros((batch, 2)), np.zeros((batch, 1, 2, _NC)), np.zeros((batch, 1), np.bool_),
-                                 np.zeros(batch, np.int64), np.ones(batch), np.ones((batch, 1)), np.ones((batch, 1)), 0)
+                                 np.zeros(batch, np.int64), np.ones(batch), np.ones((batch, 1)), np.ones((batch, 1)),
+                                 np.zeros((batch, 2)), 0)
                 self._cache = {key: tables}
             return tables
         if current_state.shape[-1] != 0:
@@ -254,7 +255,7 @@ class FastPartition:
             up = np.full((batch, 1), 1.0 + kernels.BOUND_MARGIN)
             dn = np.full((batch, 1), 1.0 - kernels.BOUND_MARGIN)
             return _Tables(w0, np.zeros((batch, 1, 2, _NC)), np.zeros((batch, 1), np.bool_), np.zeros(batch, np.int64),
-                           delta, up, dn, 0)
+                           delta, up, dn, np.stack([w0_norm, np.zeros(batch)], axis=1), 0)
         centres = (np.arange(n_panels) + 1.0) * step
         durations = (centres[:, None] + step * _SAMPLES[None, :]).ravel()  # (J · (2NC + 1),)
         safe = np.where(durations > 0.0, durations, 1.0)
@@ -277,8 +278,12 @@ class FastPartition:
                            math.inf)
         bound = np.maximum(bound, sampled * (1.0 + 1e-9))
         up, dn = _bands(speed, w0_norm, eps_cum, bound)
+        # ‖dm̃/dτ‖ ≤ Σ_q q·|c_q| / Δ on each panel (s ∈ [−1, 1], ds/dτ = 1/Δ)
+        per_dim = np.abs(coefficients[..., 1:]) @ np.arange(1.0, _NC) / step  # (B, J, 2)
+        slope = np.sqrt(per_dim[..., 0] ** 2 + per_dim[..., 1] ** 2).max(axis=1) * (1.0 + 1e-9)
+        slope = np.where(np.isfinite(slope), slope, math.inf)
         return _Tables(w0, np.ascontiguousarray(coefficients), panel_ok, np.full(batch, n_panels, np.int64), delta,
-                       up, dn, self.iterations)
+                       up, dn, np.stack([bound, slope], axis=1), self.iterations)
 
     # ------------------------------------------------------------------ partition
     def __call__(self, positions: FloatArray, density: FloatArray, current_state: FloatArray,
@@ -312,7 +317,7 @@ class FastPartition:
         run(positions, layout.tile_x, layout.tile_y, layout.tile_start, layout.tile_box, layout.tile_radius,
             layout.tile_point, density, grid.cell_area, self.speed, tables.iterations,
             tables.w0, tables.panels, tables.panel_ok, tables.n_panels, tables.delta, tables.band_up, tables.band_dn,
-            labels, masses, centroids, cell_costs, unreachable, status)
+            tables.mean_bounds, labels, masses, centroids, cell_costs, unreachable, status)
         return CellStatistics(labels=labels, masses=masses, centroids=centroids, cell_costs=cell_costs,
                               unreachable_mass=unreachable), status
 
@@ -339,7 +344,7 @@ class FastPartition:
                 getattr(stats, field)[failed] = getattr(redo, field)
 
 
-_FIELDS = ("w0", "panels", "panel_ok", "n_panels", "delta", "band_up", "band_dn")
+_FIELDS = ("w0", "panels", "panel_ok", "n_panels", "delta", "band_up", "band_dn", "mean_bounds")
 
 
 def _pad(array: NDArray, width: int, fill: float) -> NDArray:
@@ -385,7 +390,9 @@ def _merge(tables: _Tables, finer: _Tables, rows: NDArray[np.int64]) -> _Tables:
     delta[rows] = finer.delta
     w0 = tables.w0.copy()
     w0[rows] = finer.w0
-    return _Tables(w0, out["panels"], out["panel_ok"], n, delta, up_a, dn_a, tables.iterations)
+    mean_bounds = tables.mean_bounds.copy()
+    mean_bounds[rows] = finer.mean_bounds
+    return _Tables(w0, out["panels"], out["panel_ok"], n, delta, up_a, dn_a, mean_bounds, tables.iterations)
 
 
 def partition_statistics(

@@ -59,6 +59,10 @@ PARALLEL_CHUNKS = 64
 #: Relative safety margin on the tile bounds (rounding in the bound arithmetic itself).
 BOUND_MARGIN = 1e-9
 
+#: Relative margin of the discs that rule a candidate out (rounding, and the 1e-10·U panel fits, which
+#: differ from panel to panel where panels overlap).
+CERTIFY_MARGIN = 1e-8
+
 #: status bits
 STATUS_OK = 0
 STATUS_OUT_OF_TABLE = 1
@@ -218,32 +222,101 @@ def _band_bins(band_up, n_panels, delta, bins_per_panel, out):
         out[k] = _band_row((k + 1) * width, band_up, n_panels, inv_delta)
 
 
+@njit(inline="always")
+def _panel_mean(tau, panels, b, n_panels, delta):
+    """m̃(τ) from the panel that covers τ (the convention of :func:`_iterate`); ok is False outside the table."""
+    jj = int(tau / delta)
+    if jj >= n_panels:
+        jj = n_panels - 1
+    if not (tau >= 0.0 and tau <= (jj + 2) * delta):
+        return 0.0, 0.0, False
+    s = (tau - (jj + 1) * delta) / delta
+    mx = _horner(panels[b, jj, 0, 0], panels[b, jj, 0, 1], panels[b, jj, 0, 2], panels[b, jj, 0, 3],
+                 panels[b, jj, 0, 4], panels[b, jj, 0, 5], s)
+    my = _horner(panels[b, jj, 1, 0], panels[b, jj, 1, 1], panels[b, jj, 1, 2], panels[b, jj, 1, 3],
+                 panels[b, jj, 1, 4], panels[b, jj, 1, 5], s)
+    return mx, my, True
+
+
+@njit(fastmath={"contract"}, inline="always")
+def _drifted_discs(tile_x, tile_y, k0, size, tau, centre_x, centre_y, radius_sq, speed_sq, panels, b, n_panels, delta):
+    """The discs that certify the likeliest owner at each point k of a tile, in the frame of the vessels:
+    centre q_k − D̃(τ_k), squared radius (U·τ_k)² (with the margin), D̃(τ) = τ·m̃(τ). A vessel at p outside
+    the disc has not reached q_k by τ_k. Returns False when a τ_k falls outside the panel table."""
+    low = math.inf
+    high = 0.0
+    for k in range(size):
+        low = min(low, tau[k])
+        high = max(high, tau[k])
+    j = int(low / delta)
+    if high <= (j + 2) * delta and j < n_panels:  # one panel covers the tile: its coefficients in registers
+        centre = (j + 1) * delta
+        inv_half = 1.0 / delta
+        cx0, cx1, cx2 = panels[b, j, 0, 0], panels[b, j, 0, 1], panels[b, j, 0, 2]
+        cx3, cx4, cx5 = panels[b, j, 0, 3], panels[b, j, 0, 4], panels[b, j, 0, 5]
+        cy0, cy1, cy2 = panels[b, j, 1, 0], panels[b, j, 1, 1], panels[b, j, 1, 2]
+        cy3, cy4, cy5 = panels[b, j, 1, 3], panels[b, j, 1, 4], panels[b, j, 1, 5]
+        for k in range(size):
+            u = (tau[k] - centre) * inv_half
+            centre_x[k] = tile_x[k0 + k] - tau[k] * _horner(cx0, cx1, cx2, cx3, cx4, cx5, u)
+            centre_y[k] = tile_y[k0 + k] - tau[k] * _horner(cy0, cy1, cy2, cy3, cy4, cy5, u)
+            radius_sq[k] = speed_sq * tau[k] * tau[k] * (1.0 + CERTIFY_MARGIN)
+        return True
+    for k in range(size):
+        mx, my, ok = _panel_mean(tau[k], panels, b, n_panels, delta)
+        if not ok:
+            return False
+        centre_x[k] = tile_x[k0 + k] - tau[k] * mx
+        centre_y[k] = tile_y[k0 + k] - tau[k] * my
+        radius_sq[k] = speed_sq * tau[k] * tau[k] * (1.0 + CERTIFY_MARGIN)
+    return True
+
+
+@njit(inline="always")
+def _not_ruled_out(size, px, py, centre_x, centre_y, radius_sq, point_list, c):
+    """Points k of a tile whose disc (centre_k, radius_k) holds the vessel at (px, py), i.e. where the
+    vessel is not ruled out. Their indices go to ``point_list[c]``; returns their count."""
+    count = 0
+    for k in range(size):  # a vectorised count first: most candidates are ruled out at every point
+        ex = centre_x[k] - px
+        ey = centre_y[k] - py
+        count += not (ex * ex + ey * ey > radius_sq[k] + 1e-300)
+    if count == 0:
+        return 0
+    m = 0
+    for k in range(size):
+        ex = centre_x[k] - px
+        ey = centre_y[k] - py
+        point_list[c, m] = k  # branch-free: the slot is kept only where the point passes
+        m += not (ex * ex + ey * ey > radius_sq[k] + 1e-300)
+    return m
+
+
 @njit(fastmath={"contract"})
 def _partition_one(b, positions, tile_x, tile_y, tile_start, tile_box, tile_radius, tile_point, density,
                    cell_area, speed, iterations, w0, panels, panel_ok, n_panels, delta, band_up, band_dn,
-                   labels, masses, centroids, cell_costs, unreachable, status, work, bins_of):
+                   mean_bounds, labels, masses, centroids, cell_costs, unreachable, status, work, bins_of):
     """Warped partition and statistics of copy ``b``; writes row ``b`` of the outputs.
 
     Per tile: bounds of every vessel's time over the tile; the vessels whose lower bound does not exceed
-    the least upper bound are the candidates. The candidate likeliest to own the tile gets its
-    frozen-current time T₀ at every point; every other candidate j is ruled out at a point q by the
-    reachability test ‖q − p_j − w₀τ‖ > Uτ (vessel j has not reached q by τ: T₀,j > τ), with τ the least
-    upper end of the bands there over the lower band factor of j, and otherwise gets its T₀ there. The
-    fixed-point iterations then run only where a candidate's band [T₀·dn, T₀·up] reaches the least upper
-    end (for the likeliest candidate over the whole tile: a vectorised loop costs less than picking points).
-    Least costs and labels are kept per point (tile order, ties to the lowest index as argmin), and the
-    masses, first moments and cell costs are summed in one pass over the copy's points at the end.
+    the least upper bound are the candidates. The candidate likeliest to own the tile gets its final time
+    T̃ (T₀ and the fixed-point iterations) at every point. Every other candidate j is then ruled out at a
+    point q by one disc test that certifies T̃_j > T̃ (see the module docstring: the drifted disc
+    ‖q − p_j − D̃(τ)‖ > Uτ with τ = (T̃ + ε)·(1 + margin), or the frozen-current disc at τ = T̃/dn_j), and
+    gets its own final time only where it is not. Least costs and labels are kept per point (tile order,
+    ties to the lowest index as argmin), and the masses, first moments and cell costs are summed in one
+    pass over the copy's points at the end.
 
     ``work`` is the tuple of work arrays of :func:`_work_arrays`; its band bins were last filled for copy
     ``bins_of`` (−1: never) and are reused when this copy's band table is the same (copies in lockstep).
     Returns the copy whose bins ``work`` now holds.
     """
-    scratch, index, point_list, list_time, tile_label, tile_cost, bins, per_vessel, per_vessel_int, sums = work
+    scratch, index, point_list, tile_label, tile_cost, bins, per_vessel, per_vessel_int, sums = work
     n = positions.shape[1]
     n_tiles = tile_start.shape[0] - 1
     speed_sq = speed * speed
-    owner_time = scratch[0]
-    ceiling = scratch[1]
+    tau = scratch[0]
+    centre_x = scratch[1]
     best = scratch[2]
     gx = scratch[3]
     gy = scratch[4]
@@ -251,6 +324,8 @@ def _partition_one(b, positions, tile_x, tile_y, tile_start, tile_box, tile_radi
     owner_x = scratch[6]
     owner_y = scratch[7]
     owner_final = scratch[8]
+    centre_y = scratch[9]
+    radius_sq = scratch[10]
     lo = per_vessel[0]
     hi = per_vessel[1]
     upper = per_vessel[2]
@@ -270,6 +345,10 @@ def _partition_one(b, positions, tile_x, tile_y, tile_start, tile_box, tile_radi
     lipschitz = 1.0 / (speed - w0n) if prune else math.inf
     inv_fast = 1.0 / (speed + w0n)
     iterate = iterations > 0
+    mean_bound = mean_bounds[b, 0]
+    slope_bound = mean_bounds[b, 1]
+    # |dΦ̃/dτ| ≤ Φ̃·|m̃′|/(U − W): the contraction of the fixed point per second of travel time
+    contraction_rate = slope_bound / (speed - mean_bound) if mean_bound < speed else math.inf
     if iterate and not _same_bands(bins_of, b, n_panels, delta, band_up):
         _band_bins(up, copy_panels, copy_delta, BINS_PER_PANEL, bins)
         bins_of = b
@@ -313,79 +392,76 @@ def _partition_one(b, positions, tile_x, tile_y, tile_start, tile_box, tile_radi
                     likeliest = n_cand
                 candidates[n_cand] = i
                 n_cand += 1
-        # T₀ of the likeliest owner everywhere; the least upper end of the bands at each point
+        # the likeliest owner's final time everywhere
         owner = candidates[likeliest]
-        factor = upper[owner]
         for k in range(size):
             dx = tile_x[k0 + k] - vx[owner]
             dy = tile_y[k0 + k] - vy[owner]
-            value = _travel_time(dx, dy, dx * dx + dy * dy, w0x, w0y, speed_sq)
-            owner_time[k] = value
-            ceiling[k] = value * factor if prune else math.inf
-            owner_x[k] = dx  # the likeliest's offsets, for its iterations below
+            owner_x[k] = dx
             owner_y[k] = dy
-        # the others where they may reach a point in time: compact lists (point index, T₀)
-        highest = 0.0
+            owner_final[k] = _travel_time(dx, dy, dx * dx + dy * dy, w0x, w0y, speed_sq)
+        if iterate:
+            flags |= _iterate(owner_x, owner_y, owner_final, size, w0x, w0y, speed_sq, iterations, lo[owner],
+                              hi[owner], panels, panel_ok, b, copy_panels, copy_delta)
         for k in range(size):
-            highest = max(highest, ceiling[k])
+            cost = (speed * owner_final[k]) * (speed * owner_final[k])
+            best[k] = cost
+            tile_label[k0 + k] = owner if cost < math.inf else -1
+        if n_cand == 1:
+            for k in range(size):
+                tile_cost[k0 + k] = best[k]
+            continue
+        # the discs that rule the others out: drifted (D̃) when the fixed point contracts enough, else frozen
+        drifted = False
+        if iterate and prune:
+            error = 0.0  # ε ≥ |T̃₃,j − T̃*_j| for every candidate: L^k·(hi − lo), L = hi·rate
+            for c in range(n_cand):
+                i = candidates[c]
+                error = max(error, min(1.0, hi[i] * contraction_rate) ** iterations * (hi[i] - lo[i]))
+            longest = 0.0
+            for k in range(size):
+                longest = max(longest, owner_final[k])
+            reach = (longest + error) * (1.0 + 2.0 * CERTIFY_MARGIN)
+            # the drifted discs are nested while |D̃′| ≤ W + τ·|m̃′| stays below U
+            if reach < math.inf and mean_bound + reach * slope_bound < speed * (1.0 - CERTIFY_MARGIN):
+                for k in range(size):
+                    tau[k] = (owner_final[k] + error) * (1.0 + CERTIFY_MARGIN)
+                drifted = _drifted_discs(tile_x, tile_y, k0, size, tau, centre_x, centre_y, radius_sq, speed_sq,
+                                         panels, b, copy_panels, copy_delta)
         for c in range(n_cand):
             list_size[c] = 0
-            if c == likeliest or lo[candidates[c]] > highest:
+            if c == likeliest:
                 continue
             i = candidates[c]
-            if prune:
-                stretch = 1.0 / lower[i] if lower[i] > 0.0 else math.inf
-                m = _reachable(tile_x, tile_y, k0, size, vx[i], vy[i], w0x, w0y, speed_sq, stretch, ceiling,
-                               point_list, c)
-            else:
-                m = size
+            if not drifted:  # frozen discs: T₀,j > T̃/dn_j rules j out (its iterates are ≥ T₀,j·dn_j)
+                stretch = (1.0 + CERTIFY_MARGIN) / lower[i] if lower[i] > 0.0 else math.inf
                 for k in range(size):
-                    point_list[c, k] = k
+                    reach_k = owner_final[k] * stretch
+                    centre_x[k] = tile_x[k0 + k] - w0x * reach_k
+                    centre_y[k] = tile_y[k0 + k] - w0y * reach_k
+                    radius_sq[k] = speed_sq * reach_k * reach_k * (1.0 + CERTIFY_MARGIN)
+            list_size[c] = _not_ruled_out(size, vx[i], vy[i], centre_x, centre_y, radius_sq, point_list, c)
+        # the others' final times where they are not ruled out; least cost, ties to the lowest index
+        for c in range(n_cand):
+            m = list_size[c]
+            if m == 0:
+                continue
+            i = candidates[c]
             for q in range(m):
                 k = point_list[c, q]
                 dx = tile_x[k0 + k] - vx[i]
                 dy = tile_y[k0 + k] - vy[i]
-                value = _travel_time(dx, dy, dx * dx + dy * dy, w0x, w0y, speed_sq)
-                list_time[c, q] = value
-                ceiling[k] = min(ceiling[k], value * upper[i])
-            list_size[c] = m
-        # final times where the band reaches the ceiling, then least cost in index order
-        for k in range(size):
-            best[k] = math.inf
-            tile_label[k0 + k] = -1
-        for c in range(n_cand):
-            i = candidates[c]
-            if c == likeliest:
-                for k in range(size):
-                    owner_final[k] = owner_time[k]
-                if iterate:
-                    flags |= _iterate(owner_x, owner_y, owner_final, size, w0x, w0y, speed_sq, iterations, lo[i], hi[i],
-                                      panels, panel_ok, b, copy_panels, copy_delta)
-                shrink = lower[i]
-                for k in range(size):
-                    cost = (speed * owner_final[k]) * (speed * owner_final[k])
-                    better = (cost < best[k]) & (owner_time[k] * shrink <= ceiling[k])
-                    best[k] = cost if better else best[k]
-                    tile_label[k0 + k] = i if better else tile_label[k0 + k]
-                continue
-            m = 0
-            shrink = lower[i]
-            for q in range(list_size[c]):  # branch-free: a slot is kept only where the band reaches the ceiling
-                k = point_list[c, q]
-                index[m] = k
-                gt[m] = list_time[c, q]
-                gx[m] = tile_x[k0 + k] - vx[i]
-                gy[m] = tile_y[k0 + k] - vy[i]
-                m += list_time[c, q] * shrink <= ceiling[k]
-            if m == 0:
-                continue
+                gx[q] = dx
+                gy[q] = dy
+                gt[q] = _travel_time(dx, dy, dx * dx + dy * dy, w0x, w0y, speed_sq)
             if iterate:
                 flags |= _iterate(gx, gy, gt, m, w0x, w0y, speed_sq, iterations, lo[i], hi[i], panels, panel_ok,
                                   b, copy_panels, copy_delta)
             for q in range(m):
-                k = index[q]
+                k = point_list[c, q]
                 cost = (speed * gt[q]) * (speed * gt[q])
-                if cost < best[k]:
+                label = tile_label[k0 + k]
+                if cost < best[k] or (cost == best[k] and cost < math.inf and i < label):
                     best[k] = cost
                     tile_label[k0 + k] = i
         for k in range(size):
@@ -451,8 +527,8 @@ def _work_arrays(n, tile_start, n_cells, n_panels):
     most_panels = 0
     for b in range(n_panels.shape[0]):
         most_panels = max(most_panels, n_panels[b])
-    return (np.empty((9, largest)), np.empty(largest, dtype=np.int64), np.empty((n, largest), dtype=np.int64),
-            np.empty((n, largest)), np.empty(n_cells, dtype=np.int64), np.empty(n_cells),
+    return (np.empty((11, largest)), np.empty(largest, dtype=np.int64), np.empty((n, largest), dtype=np.int64),
+            np.empty(n_cells, dtype=np.int64), np.empty(n_cells),
             np.empty((most_panels + 1) * BINS_PER_PANEL, dtype=np.int64), np.empty((6, n)),
             np.empty((2, n), dtype=np.int64), np.empty((n, 4)))
 
@@ -460,20 +536,21 @@ def _work_arrays(n, tile_start, n_cells, n_panels):
 @njit
 def partition_serial(positions, tile_x, tile_y, tile_start, tile_box, tile_radius, tile_point, density, cell_area,
                      speed, iterations, w0, panels, panel_ok, n_panels, delta, band_up, band_dn,
-                     labels, masses, centroids, cell_costs, unreachable, status):
+                     mean_bounds, labels, masses, centroids, cell_costs, unreachable, status):
     """:func:`_partition_one` for every copy, one after the other."""
     work = _work_arrays(positions.shape[1], tile_start, tile_x.shape[0], n_panels)
     bins_of = -1
     for b in range(positions.shape[0]):
         bins_of = _partition_one(b, positions, tile_x, tile_y, tile_start, tile_box, tile_radius, tile_point, density,
                                  cell_area, speed, iterations, w0, panels, panel_ok, n_panels, delta, band_up,
-                                 band_dn, labels, masses, centroids, cell_costs, unreachable, status, work, bins_of)
+                                 band_dn, mean_bounds, labels, masses, centroids, cell_costs, unreachable, status, work,
+                                 bins_of)
 
 
 @njit(parallel=True)
 def partition_parallel(positions, tile_x, tile_y, tile_start, tile_box, tile_radius, tile_point, density,
                        cell_area, speed, iterations, w0, panels, panel_ok, n_panels, delta, band_up, band_dn,
-                       labels, masses, centroids, cell_costs, unreachable, status):
+                       mean_bounds, labels, masses, centroids, cell_costs, unreachable, status):
     """:func:`_partition_one` for every copy, the copies spread over the cores in contiguous chunks (each
     copy's arithmetic is the serial one: the results are bit-identical to :func:`partition_serial`)."""
     batch = positions.shape[0]
@@ -484,8 +561,8 @@ def partition_parallel(positions, tile_x, tile_y, tile_start, tile_box, tile_rad
         for b in range(chunk * batch // chunks, (chunk + 1) * batch // chunks):
             bins_of = _partition_one(b, positions, tile_x, tile_y, tile_start, tile_box, tile_radius, tile_point,
                                      density, cell_area, speed, iterations, w0, panels, panel_ok, n_panels, delta,
-                                     band_up, band_dn, labels, masses, centroids, cell_costs, unreachable, status,
-                                     work, bins_of)
+                                     band_up, band_dn, mean_bounds, labels, masses, centroids, cell_costs, unreachable,
+                                     status, work, bins_of)
 
 
 @njit(fastmath={"reassoc", "nsz", "contract"}, inline="always")

@@ -110,6 +110,36 @@ def test_fixed_point_travel_time_against_a_brute_force_root(current):
         assert T3 == pytest.approx(root, rel=1e-2)
 
 
+@pytest.mark.parametrize("iterations", [1, 3])
+def test_a_drifted_disc_that_leaves_out_a_vessel_certifies_it_arrives_later(iterations):
+    """The pruning lemma of :mod:`flowcov_env.kernels`: if ‖q − p_j − D(τ)‖ > U·τ at τ = T_i + ε, where
+    ε = L^k·(hi − lo) bounds the error of j's k-th iterate (L = hi·sup‖m′‖/(U − sup‖m‖), [lo, hi] holding
+    j's iterates and its exact time), then j's k-th iterate exceeds T_i. Random pairs, reference iterates."""
+    current = RotaryTidalCurrent(mean=(0.12, 0.05), amplitude=0.15, period=120.0)
+    speed, start = 1.0, 7.0
+    taus = np.linspace(1e-3, 300.0, 30001)
+    mean = current.displacement(NO_STATE, start, taus) / taus[:, None]
+    slope = 1.01 * np.linalg.norm(np.diff(mean, axis=0), axis=1).max() / (taus[1] - taus[0])
+    bound = np.linalg.norm(mean, axis=1).max()
+    rng = np.random.default_rng(11)
+    q, p_i, p_j = rng.uniform(-30.0, 30.0, (3, 4000, 2))
+    p_j = np.where(rng.uniform(size=(4000, 1)) < 0.5, p_j, p_i + rng.normal(0.0, 3.0, (4000, 2)))  # near ties
+    t_i = warped_travel_time(q - p_i, current, NO_STATE, start, speed, iterations)
+    iterates = np.stack([warped_travel_time(q - p_j, current, NO_STATE, start, speed, k) for k in range(iterations + 1)])
+    exact = warped_travel_time(q - p_j, current, NO_STATE, start, speed, 60)
+    lo = np.minimum(iterates.min(axis=0), exact)
+    hi = np.maximum(iterates.max(axis=0), exact)
+    error = np.minimum(1.0, hi * slope / (speed - bound)) ** iterations * (hi - lo)
+    tau = t_i + error
+    drift = current.displacement(NO_STATE, start, tau)
+    left_out = np.linalg.norm(q - p_j - drift, axis=1) > speed * tau
+    later = iterates[-1] > t_i
+    assert np.all(later[left_out])
+    # not vacuous, and the band it cannot decide thins with the iterations (half the pairs are near ties)
+    assert left_out.sum() > 1000
+    assert (later & ~left_out).sum() < {1: 0.15, 3: 0.02}[iterations] * later.sum()
+
+
 def test_unreachable_points_cost_infinity_and_are_left_out():
     # a current faster than the vessel: everything upstream is unreachable
     d = np.array([[-1.0, 0.0], [1.0, 0.0], [0.0, 1.0]])
