@@ -9,9 +9,11 @@ and ``*_parallel`` entry points differ only in looping over the copies with ``ra
 The warped partition kernel (:func:`partition_serial`) computes, in one pass over the grid, what
 ``travel_cost`` + ``cell_statistics`` compute from a materialised ``(n, C)`` cost array: labels, masses,
 first moments and cell costs. It never evaluates a vessel at a grid point where that vessel provably
-cannot win: the grid is cut into small tiles, each vessel gets a lower and an upper bound of its travel
+cannot win. The grid is cut into small tiles; each vessel gets a lower and an upper bound of its travel
 time over each tile, and only vessels whose lower bound does not exceed the least upper bound are
-evaluated there (exactly, the same formulas as the reference). The bounds are rigorous:
+candidates there. The likeliest candidate gets its final time T̃ at every point of the tile (exactly, the
+same formulas as the reference); each other candidate is then ruled out point by point by one disc test,
+and gets its own final time only where the test fails. The bounds and the tests are rigorous:
 
 * the frozen-current time T₀(d) (the current held at w₀ = w(t)) is the gauge of the disc of radius U
   centred at w₀, convex and 1/(U − ‖w₀‖)-Lipschitz, so over a tile of half-diagonal r around z it lies in
@@ -20,13 +22,25 @@ evaluated there (exactly, the same formulas as the reference). The bounds are ri
   ε(τ) ≥ sup_{τ' ≤ τ} ‖m(τ') − w₀‖ the ground speed changes by at most κε, κ = U/√(U² − W²) (W ≥ every
   ‖m‖), so every iterate lies in [T₀/(1 + η), T₀/(1 − η)] with η = κε/(U − ‖w₀‖), by induction over k once
   the upper end is a fixed point of hi = T₀,hi/(1 − η(hi)). The band row of each vessel and tile is read
-  from a per-copy table of bins in T₀,hi (each bin takes the row of its upper edge: the rows only widen).
+  from a per-copy table of bins in T₀,hi (each bin takes the row of its upper edge: the rows only widen);
+  the fixed point T* itself lies in the same band;
+* the disc test. The set a vessel at p reaches within τ is the disc of radius Uτ centred at p + D(τ); the
+  discs grow with τ while ‖D′‖ < U, so a vessel outside the disc of radius Uτ centred at q − D(τ) has
+  T* > τ. The map τ ↦ T(d, m(τ)) has slope at most T·‖m′‖/(U − W), so over a tile where vessel j's band is
+  [lo_j, hi_j] the k-th iterate is within ε_j = L_j^k·(hi_j − lo_j) of T*_j, L_j = min(1, hi_j·‖m′‖/(U − W)).
+  With τ = T̃ + max_j ε_j (plus a relative margin for rounding and for the 1e-10·U panel fits), every j
+  outside its disc has T̃_j ≥ T*_j − ε_j > T̃: it cannot win. Only points within about ε of a border, and
+  those on the far side of a border that crosses the tile, fail the test. Where the drifted discs do not
+  apply (no iterations, ‖D̃′‖ ≤ W + τ‖m′‖ not below U, or τ past the panel table) the test uses the frozen
+  discs instead: T₀,j > T̃/dn_j, which bounds every iterate of j above T̃.
 
-Where time goes (1,024 copies × 8 vessels × 32², default scenario, one core, about 67 ms a call): the
-three fixed-point iterations of the likeliest owner over each tile (two degree-5 polynomials, a square root
-and a division per point and iteration; a vectorised loop) are about a third; T₀, the reachability tests,
-the lists and the sums the rest. The iterations alone have a floor of about 15 ns per point on this
-machine's AVX2 (square root and division throughput), 15 ms a call.
+Where time goes (1,024 copies × 8 vessels × 32², default scenario, one core, about 60 ms a call): the
+likeliest owner's T₀ and three fixed-point iterations over each tile (two degree-5 polynomials, a square
+root and a division per point and iteration; a vectorised loop) about 20 ms; the tile bounds and
+candidates about 9; the disc tests about 8; the other candidates' final times where the tests fail
+(mostly tiles a border crosses: about a fifth of the points) about 10; the sums about 5. The iterations
+alone have a floor of about 15 ns per point on this machine's AVX2 (square root and division throughput),
+15 ms a call.
 
 For the Euclidean metric, :class:`flowcov_env.fastpath.FastPartition` calls :func:`euclidean_serial` (a
 brute-force pass point by point, cheaper than tiles at these sizes) instead.
@@ -87,6 +101,14 @@ def _travel_time(dx, dy, dd, wx, wy, speed_sq):
 @njit(inline="always")
 def _horner(c0, c1, c2, c3, c4, c5, s):
     return ((((c5 * s + c4) * s + c3) * s + c2) * s + c1) * s + c0
+
+
+@njit(inline="always")
+def _panel_coefficients(panels, b, j):
+    """Copy b's panel j: the six coefficients of m̃_x, then the six of m̃_y (held in registers over a loop)."""
+    return (panels[b, j, 0, 0], panels[b, j, 0, 1], panels[b, j, 0, 2], panels[b, j, 0, 3], panels[b, j, 0, 4],
+            panels[b, j, 0, 5], panels[b, j, 1, 0], panels[b, j, 1, 1], panels[b, j, 1, 2], panels[b, j, 1, 3],
+            panels[b, j, 1, 4], panels[b, j, 1, 5])
 
 
 @njit(inline="always")
@@ -165,10 +187,7 @@ def _iterate(gx, gy, gt, m, w0x, w0y, speed_sq, iterations, lo, hi, panels, pane
             return STATUS_BAD_PANEL
         centre = (j + 1) * delta
         inv_half = 1.0 / delta
-        cx0, cx1, cx2 = panels[b, j, 0, 0], panels[b, j, 0, 1], panels[b, j, 0, 2]
-        cx3, cx4, cx5 = panels[b, j, 0, 3], panels[b, j, 0, 4], panels[b, j, 0, 5]
-        cy0, cy1, cy2 = panels[b, j, 1, 0], panels[b, j, 1, 1], panels[b, j, 1, 2]
-        cy3, cy4, cy5 = panels[b, j, 1, 3], panels[b, j, 1, 4], panels[b, j, 1, 5]
+        cx0, cx1, cx2, cx3, cx4, cx5, cy0, cy1, cy2, cy3, cy4, cy5 = _panel_coefficients(panels, b, j)
         outside = 0
         for _ in range(iterations):
             for q in range(m):
@@ -252,10 +271,7 @@ def _drifted_discs(tile_x, tile_y, k0, size, tau, centre_x, centre_y, radius_sq,
     if high <= (j + 2) * delta and j < n_panels:  # one panel covers the tile: its coefficients in registers
         centre = (j + 1) * delta
         inv_half = 1.0 / delta
-        cx0, cx1, cx2 = panels[b, j, 0, 0], panels[b, j, 0, 1], panels[b, j, 0, 2]
-        cx3, cx4, cx5 = panels[b, j, 0, 3], panels[b, j, 0, 4], panels[b, j, 0, 5]
-        cy0, cy1, cy2 = panels[b, j, 1, 0], panels[b, j, 1, 1], panels[b, j, 1, 2]
-        cy3, cy4, cy5 = panels[b, j, 1, 3], panels[b, j, 1, 4], panels[b, j, 1, 5]
+        cx0, cx1, cx2, cx3, cx4, cx5, cy0, cy1, cy2, cy3, cy4, cy5 = _panel_coefficients(panels, b, j)
         for k in range(size):
             u = (tau[k] - centre) * inv_half
             centre_x[k] = tile_x[k0 + k] - tau[k] * _horner(cx0, cx1, cx2, cx3, cx4, cx5, u)
