@@ -154,21 +154,6 @@ def _band_row(t0_hi, band_up, n_panels, inv_delta):
     return row
 
 
-@njit(inline="always")
-def _reachable(tile_x, tile_y, k0, size, px, py, w0x, w0y, speed_sq, stretch, ceiling, point_list, c):
-    """Points of the tile that the vessel at (px, py) may reach within τ = ceiling·stretch under the frozen
-    current: the complement of ‖q − p − w₀τ‖² > (Uτ)² (with a rounding margin). Their indices go to
-    ``point_list[c]``; returns their count."""
-    m = 0
-    for k in range(size):
-        tau = ceiling[k] * stretch
-        ex = tile_x[k0 + k] - px - w0x * tau
-        ey = tile_y[k0 + k] - py - w0y * tau
-        point_list[c, m] = k  # branch-free: the slot is kept only where the point passes
-        m += not (ex * ex + ey * ey > speed_sq * tau * tau * (1.0 + BOUND_MARGIN) + 1e-300)
-    return m
-
-
 @njit(fastmath={"contract"}, inline="always")
 def _iterate(gx, gy, gt, m, w0x, w0y, speed_sq, iterations, lo, hi, panels, panel_ok, b, n_panels, delta):
     """The fixed-point iterations of :func:`flowcov_env.metric.warped_travel_time` on m offsets (gx, gy)
@@ -258,15 +243,12 @@ def _panel_mean(tau, panels, b, n_panels, delta):
 
 
 @njit(fastmath={"contract"}, inline="always")
-def _drifted_discs(tile_x, tile_y, k0, size, tau, centre_x, centre_y, radius_sq, speed_sq, panels, b, n_panels, delta):
+def _drifted_discs(tile_x, tile_y, k0, size, tau, low, high, centre_x, centre_y, radius_sq, speed_sq, panels, b,
+                   n_panels, delta):
     """The discs that certify the likeliest owner at each point k of a tile, in the frame of the vessels:
-    centre q_k − D̃(τ_k), squared radius (U·τ_k)² (with the margin), D̃(τ) = τ·m̃(τ). A vessel at p outside
-    the disc has not reached q_k by τ_k. Returns False when a τ_k falls outside the panel table."""
-    low = math.inf
-    high = 0.0
-    for k in range(size):
-        low = min(low, tau[k])
-        high = max(high, tau[k])
+    centre q_k − D̃(τ_k), squared radius (U·τ_k)² (with the margin), D̃(τ) = τ·m̃(τ); every τ_k is in
+    [low, high]. A vessel at p outside the disc has not reached q_k by τ_k. Returns False when a τ_k falls
+    outside the panel table."""
     j = int(low / delta)
     if high <= (j + 2) * delta and j < n_panels:  # one panel covers the tile: its coefficients in registers
         centre = (j + 1) * delta
@@ -422,10 +404,9 @@ def _partition_one(b, positions, tile_x, tile_y, tile_start, tile_box, tile_radi
         for k in range(size):
             cost = (speed * owner_final[k]) * (speed * owner_final[k])
             best[k] = cost
+            tile_cost[k0 + k] = cost
             tile_label[k0 + k] = owner if cost < math.inf else -1
         if n_cand == 1:
-            for k in range(size):
-                tile_cost[k0 + k] = best[k]
             continue
         # the discs that rule the others out: drifted (D̃) when the fixed point contracts enough, else frozen
         drifted = False
@@ -434,16 +415,16 @@ def _partition_one(b, positions, tile_x, tile_y, tile_start, tile_box, tile_radi
             for c in range(n_cand):
                 i = candidates[c]
                 error = max(error, min(1.0, hi[i] * contraction_rate) ** iterations * (hi[i] - lo[i]))
-            longest = 0.0
+            low = math.inf
+            high = 0.0
             for k in range(size):
-                longest = max(longest, owner_final[k])
-            reach = (longest + error) * (1.0 + 2.0 * CERTIFY_MARGIN)
+                tau[k] = (owner_final[k] + error) * (1.0 + CERTIFY_MARGIN)
+                low = min(low, tau[k])
+                high = max(high, tau[k])
             # the drifted discs are nested while |D̃′| ≤ W + τ·|m̃′| stays below U
-            if reach < math.inf and mean_bound + reach * slope_bound < speed * (1.0 - CERTIFY_MARGIN):
-                for k in range(size):
-                    tau[k] = (owner_final[k] + error) * (1.0 + CERTIFY_MARGIN)
-                drifted = _drifted_discs(tile_x, tile_y, k0, size, tau, centre_x, centre_y, radius_sq, speed_sq,
-                                         panels, b, copy_panels, copy_delta)
+            if high < math.inf and mean_bound + high * (1.0 + CERTIFY_MARGIN) * slope_bound < speed * (1.0 - CERTIFY_MARGIN):
+                drifted = _drifted_discs(tile_x, tile_y, k0, size, tau, low, high, centre_x, centre_y, radius_sq,
+                                         speed_sq, panels, b, copy_panels, copy_delta)
         for c in range(n_cand):
             list_size[c] = 0
             if c == likeliest:
@@ -479,9 +460,8 @@ def _partition_one(b, positions, tile_x, tile_y, tile_start, tile_box, tile_radi
                 label = tile_label[k0 + k]
                 if cost < best[k] or (cost == best[k] and cost < math.inf and i < label):
                     best[k] = cost
+                    tile_cost[k0 + k] = cost
                     tile_label[k0 + k] = i
-        for k in range(size):
-            tile_cost[k0 + k] = best[k]
     _accumulate(b, positions, tile_x, tile_y, tile_point, density, cell_area, tile_label, tile_cost, labels,
                 masses, centroids, cell_costs, unreachable, sums)
     status[b] = flags
