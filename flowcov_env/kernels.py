@@ -215,6 +215,18 @@ def _iterate(gx, gy, gt, m, w0x, w0y, speed_sq, iterations, lo, hi, panels, pane
     return flags
 
 
+@njit(fastmath={"contract"}, inline="always")
+def _final_times(gx, gy, gt, m, w0x, w0y, speed_sq, iterations, lo, hi, panels, panel_ok, b, n_panels, delta):
+    """The reference's final times (:func:`flowcov_env.metric.warped_travel_time`) at m offsets (gx, gy)
+    into gt: the frozen-current time T₀, then the fixed-point iterations (:func:`_iterate`); returns status
+    bits."""
+    for q in range(m):
+        gt[q] = _travel_time(gx[q], gy[q], gx[q] * gx[q] + gy[q] * gy[q], w0x, w0y, speed_sq)
+    if iterations == 0:
+        return 0
+    return _iterate(gx, gy, gt, m, w0x, w0y, speed_sq, iterations, lo, hi, panels, panel_ok, b, n_panels, delta)
+
+
 @njit(inline="always")
 def _band_bins(band_up, n_panels, delta, bins_per_panel, out):
     """``out[k]``: the band row (:func:`_band_row`) of T₀,hi at the upper edge of bin k, bins Δ/bins_per_panel
@@ -393,13 +405,9 @@ def _partition_one(b, positions, tile_x, tile_y, tile_start, tile_box, tile_radi
         # the likeliest owner's final time everywhere
         owner = candidates[likeliest]
         for k in range(size):
-            dx = tile_x[k0 + k] - vx[owner]
-            dy = tile_y[k0 + k] - vy[owner]
-            owner_x[k] = dx
-            owner_y[k] = dy
-            owner_final[k] = _travel_time(dx, dy, dx * dx + dy * dy, w0x, w0y, speed_sq)
-        if iterate:
-            flags |= _iterate(owner_x, owner_y, owner_final, size, w0x, w0y, speed_sq, iterations, lo[owner],
+            owner_x[k] = tile_x[k0 + k] - vx[owner]
+            owner_y[k] = tile_y[k0 + k] - vy[owner]
+        flags |= _final_times(owner_x, owner_y, owner_final, size, w0x, w0y, speed_sq, iterations, lo[owner],
                               hi[owner], panels, panel_ok, b, copy_panels, copy_delta)
         for k in range(size):
             cost = (speed * owner_final[k]) * (speed * owner_final[k])
@@ -446,14 +454,10 @@ def _partition_one(b, positions, tile_x, tile_y, tile_start, tile_box, tile_radi
             i = candidates[c]
             for q in range(m):
                 k = point_list[c, q]
-                dx = tile_x[k0 + k] - vx[i]
-                dy = tile_y[k0 + k] - vy[i]
-                gx[q] = dx
-                gy[q] = dy
-                gt[q] = _travel_time(dx, dy, dx * dx + dy * dy, w0x, w0y, speed_sq)
-            if iterate:
-                flags |= _iterate(gx, gy, gt, m, w0x, w0y, speed_sq, iterations, lo[i], hi[i], panels, panel_ok,
-                                  b, copy_panels, copy_delta)
+                gx[q] = tile_x[k0 + k] - vx[i]
+                gy[q] = tile_y[k0 + k] - vy[i]
+            flags |= _final_times(gx, gy, gt, m, w0x, w0y, speed_sq, iterations, lo[i], hi[i], panels, panel_ok, b,
+                                  copy_panels, copy_delta)
             for q in range(m):
                 k = point_list[c, q]
                 cost = (speed * gt[q]) * (speed * gt[q])
