@@ -372,27 +372,19 @@ def _stack(parts: list[_Tables]) -> _Tables:
 def _merge(tables: _Tables, finer: _Tables, rows: NDArray[np.int64]) -> _Tables:
     """``tables`` with the copies ``rows`` replaced by ``finer`` (more panels: the rest is padded)."""
     n_panels = max(tables.panels.shape[1], finer.panels.shape[1])
-
+    # each copy reads only its own n_panels + 1 band rows and n_panels panels: padding at the end is inert
+    widths = {"panels": (n_panels, 0.0), "panel_ok": (n_panels, False), "band_up": (n_panels + 1, math.inf),
+              "band_dn": (n_panels + 1, 0.0)}
     out = {}
-    for name, width, fill in (("panels", n_panels, 0.0), ("panel_ok", n_panels, False)):
-        a, b = _pad(getattr(tables, name), width, fill), _pad(getattr(finer, name), width, fill)
+    for name in _FIELDS:
+        a, b = getattr(tables, name), getattr(finer, name)
+        if name in widths:
+            width, fill = widths[name]
+            a, b = _pad(a, width, fill), _pad(b, width, fill)
         a = a.copy()
         a[rows] = b
         out[name] = a
-    up_a, up_b = _pad(tables.band_up, n_panels + 1, math.inf), _pad(finer.band_up, n_panels + 1, math.inf)
-    dn_a, dn_b = _pad(tables.band_dn, n_panels + 1, 0.0), _pad(finer.band_dn, n_panels + 1, 0.0)
-    # each copy reads only its own n_panels + 1 band rows and n_panels panels: padding at the end is inert
-    up_a, dn_a = up_a.copy(), dn_a.copy()
-    up_a[rows], dn_a[rows] = up_b, dn_b
-    n = tables.n_panels.copy()
-    n[rows] = finer.n_panels
-    delta = tables.delta.copy()
-    delta[rows] = finer.delta
-    w0 = tables.w0.copy()
-    w0[rows] = finer.w0
-    mean_bounds = tables.mean_bounds.copy()
-    mean_bounds[rows] = finer.mean_bounds
-    return _Tables(w0, out["panels"], out["panel_ok"], n, delta, up_a, dn_a, mean_bounds, tables.iterations)
+    return _Tables(**out, iterations=tables.iterations)
 
 
 def partition_statistics(

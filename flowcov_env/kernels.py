@@ -198,19 +198,14 @@ def _iterate(gx, gy, gt, m, w0x, w0y, speed_sq, iterations, lo, hi, panels, pane
             mx = w0x
             my = w0y
             if times > 0.0 and times < math.inf:
-                jj = int(times / delta)
-                if jj >= n_panels:
-                    jj = n_panels - 1
-                if jj < 0 or times > (jj + 2) * delta:
+                fitted_x, fitted_y, jj = _panel_mean(times, panels, b, n_panels, delta)
+                if jj < 0:
                     flags |= STATUS_OUT_OF_TABLE
                 else:
                     if not panel_ok[b, jj]:
                         flags |= STATUS_BAD_PANEL
-                    s = (times - (jj + 1) * delta) / delta
-                    mx = _horner(panels[b, jj, 0, 0], panels[b, jj, 0, 1], panels[b, jj, 0, 2], panels[b, jj, 0, 3],
-                                 panels[b, jj, 0, 4], panels[b, jj, 0, 5], s)
-                    my = _horner(panels[b, jj, 1, 0], panels[b, jj, 1, 1], panels[b, jj, 1, 2], panels[b, jj, 1, 3],
-                                 panels[b, jj, 1, 4], panels[b, jj, 1, 5], s)
+                    mx = fitted_x
+                    my = fitted_y
             gt[q] = _travel_time(dx, dy, dx * dx + dy * dy, mx, my, speed_sq)
     return flags
 
@@ -240,18 +235,16 @@ def _band_bins(band_up, n_panels, delta, bins_per_panel, out):
 
 @njit(inline="always")
 def _panel_mean(tau, panels, b, n_panels, delta):
-    """m̃(τ) from the panel that covers τ (the convention of :func:`_iterate`); ok is False outside the table."""
+    """m̃(τ) from the panel that covers τ ≥ 0 (panel j covers [jΔ, (j + 2)Δ]) and that panel's index; the
+    index is −1 past the table."""
     jj = int(tau / delta)
     if jj >= n_panels:
         jj = n_panels - 1
     if not (tau >= 0.0 and tau <= (jj + 2) * delta):
-        return 0.0, 0.0, False
+        return 0.0, 0.0, -1
     s = (tau - (jj + 1) * delta) / delta
-    mx = _horner(panels[b, jj, 0, 0], panels[b, jj, 0, 1], panels[b, jj, 0, 2], panels[b, jj, 0, 3],
-                 panels[b, jj, 0, 4], panels[b, jj, 0, 5], s)
-    my = _horner(panels[b, jj, 1, 0], panels[b, jj, 1, 1], panels[b, jj, 1, 2], panels[b, jj, 1, 3],
-                 panels[b, jj, 1, 4], panels[b, jj, 1, 5], s)
-    return mx, my, True
+    cx0, cx1, cx2, cx3, cx4, cx5, cy0, cy1, cy2, cy3, cy4, cy5 = _panel_coefficients(panels, b, jj)
+    return _horner(cx0, cx1, cx2, cx3, cx4, cx5, s), _horner(cy0, cy1, cy2, cy3, cy4, cy5, s), jj
 
 
 @njit(fastmath={"contract"}, inline="always")
@@ -273,8 +266,8 @@ def _drifted_discs(tile_x, tile_y, k0, size, tau, low, high, centre_x, centre_y,
             radius_sq[k] = speed_sq * tau[k] * tau[k] * (1.0 + CERTIFY_MARGIN)
         return True
     for k in range(size):
-        mx, my, ok = _panel_mean(tau[k], panels, b, n_panels, delta)
-        if not ok:
+        mx, my, jj = _panel_mean(tau[k], panels, b, n_panels, delta)
+        if jj < 0:
             return False
         centre_x[k] = tile_x[k0 + k] - tau[k] * mx
         centre_y[k] = tile_y[k0 + k] - tau[k] * my
