@@ -8,8 +8,9 @@ window; resets inside the window count against throughput):
   :func:`benchmarks.peers.measure_parallel_env`, exactly as MPE2 is measured;
 * the batched env, :class:`flowcov_env.batched.BatchedFlowCoverageEnv`, B = 1, 64, 1024 copies on 32² and
   64² grids (automatic resets inside the window), default (warped metric) scenario, plus ``still_water``
-  (Euclidean metric) at 1024 copies × 32²; both again at 1024 × 32² with the copies spread over every core
-  (``parallel=True``: numba threads), as VMAS's torch spreads its work;
+  (Euclidean metric) and the default with the current frozen over each trip (``fixed_point_iterations=0``,
+  the other reading MODEL.md allows) at 1024 copies × 32²; all three again at 1024 × 32² with the copies
+  spread over every core (``parallel=True``: numba threads), as VMAS's torch spreads its work;
 * the peers: PettingZoo MPE2 ``simple_spread_v4`` (N = 8) and VMAS ``simple_spread`` (8 agents, 1,024
   envs, CPU), skipped with a note when not installed (``pip install mpe2 vmas``);
 * how the step time grows with the vessels (4, 8, 16, 32 at 64²) and with the grid (32², 64², 128² at
@@ -57,8 +58,9 @@ def bench_single(seconds: float = 3.0, seed: int = 0, scenario: str = "default",
 
 def bench_batched(num_envs: int = 64, grid_cells: int = 32, n_vessels: int = 8, seconds: float = 3.0, seed: int = 0,
                   scenario: str = "default", warmup_s: float = 0.5, min_steps: int = 3, parallel: bool | None = None,
-                  name: str | None = None) -> Any:
-    """The batched env under uniformly random actions (a pool of 16 pre-generated batch actions)."""
+                  name: str | None = None, overrides: dict[str, Any] | None = None) -> Any:
+    """The batched env under uniformly random actions (a pool of 16 pre-generated batch actions);
+    ``overrides`` are scenario keyword overrides (e.g. ``{"metric": {"fixed_point_iterations": 0}}``)."""
     import numpy as np
 
     from benchmarks import peers
@@ -67,7 +69,7 @@ def bench_batched(num_envs: int = 64, grid_cells: int = 32, n_vessels: int = 8, 
 
     probe = _RssProbe()
     env = BatchedFlowCoverageEnv(num_envs, scenario=scenario, grid_cells=grid_cells, n_vessels=n_vessels,
-                                 parallel=parallel)
+                                 parallel=parallel, **(overrides or {}))
     clock = time.perf_counter
     t0 = clock()
     env.reset(seed=seed)
@@ -244,6 +246,16 @@ def main(argv: list[str] | None = None) -> int:
         still_threaded = measure("flowcov", "bench_batched", num_envs=batches[-1], grid_cells=32, parallel=True,
                                  scenario="still_water",
                                  name=f"flowcov batched (B={batches[-1]}, still_water, 32², {threads} threads)")
+    # the default with the current frozen at t over each trip (MODEL.md §4's other reading; no fixed point)
+    frozen_metric = {"metric": {"fixed_point_iterations": 0}}
+    frozen = measure("flowcov", "bench_batched", num_envs=batches[-1], grid_cells=32, overrides=frozen_metric,
+                     name=f"flowcov batched (B={batches[-1]}, default with frozen current, 32²)")
+    frozen_threaded = None
+    if threads > 1:
+        frozen_threaded = measure("flowcov", "bench_batched", num_envs=batches[-1], grid_cells=32, parallel=True,
+                                  overrides=frozen_metric,
+                                  name=f"flowcov batched (B={batches[-1]}, default with frozen current, 32², "
+                                       f"{threads} threads)")
     mpe = vmas = None
     if not args.no_peers:
         mpe = measure("peer", "bench_mpe2_simple_spread", n_agents=8)
@@ -322,7 +334,11 @@ def main(argv: list[str] | None = None) -> int:
     if vmas and still:
         targets.append(f"batched {still.batch:,} × 8 at 32², still_water (Euclidean) / VMAS = "
                        f"{still.agent_steps_per_s / vmas.agent_steps_per_s:.2f}× agent-steps/s")
-    for label, r in (("default (warped)", threaded), ("still_water (Euclidean)", still_threaded)):
+    if vmas and frozen:
+        targets.append(f"batched {frozen.batch:,} × 8 at 32², default with frozen current / VMAS = "
+                       f"{frozen.agent_steps_per_s / vmas.agent_steps_per_s:.2f}× agent-steps/s")
+    for label, r in (("default (warped)", threaded), ("still_water (Euclidean)", still_threaded),
+                     ("default with frozen current", frozen_threaded)):
         if vmas and r:
             targets.append(f"batched {r.batch:,} × 8 at 32², {label}, {threads} threads / VMAS = "
                            f"{r.agent_steps_per_s / vmas.agent_steps_per_s:.2f}× agent-steps/s")

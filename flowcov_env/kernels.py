@@ -38,9 +38,12 @@ Where time goes (1,024 copies × 8 vessels × 32², default scenario, one core, 
 likeliest owner's T₀ and three fixed-point iterations over each tile (two degree-5 polynomials, a square
 root and a division per point and iteration; a vectorised loop) about 20 ms; the tile bounds and
 candidates about 9; the disc tests about 8; the other candidates' final times where the tests fail
-(mostly tiles a border crosses: about a fifth of the points) about 10; the sums about 5. The iterations
-alone have a floor of about 15 ns per point on this machine's AVX2 (square root and division throughput),
-15 ms a call.
+(mostly tiles a border crosses: about a fifth of the points) about 10, of which their arithmetic at the
+floor's rate is about 3 and the rest the short loops that gather and compare; the sums about 5. The
+iterations alone have a floor of about 15 ns per point on this machine's AVX2, 16 ms a call (the float64
+polynomials and quadratic; the square root and the division are about 3 ms of it). Each extra short loop
+per tile costs 1–3 ms a call, which is why a per-point guess of the owner, though it cuts the failed tests
+from 22 % to 3 %, is slower (the README lists what was measured).
 
 For the Euclidean metric, :class:`flowcov_env.fastpath.FastPartition` calls :func:`euclidean_serial` (a
 brute-force pass point by point, cheaper than tiles at these sizes) instead.

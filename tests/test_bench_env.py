@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from benchmarks.bench_env import bench_breakdown, bench_iteration_floor
+from benchmarks.bench_env import bench_batched, bench_breakdown, bench_iteration_floor
 from flowcov_env._numba import HAVE_NUMBA
 
 
@@ -25,3 +25,11 @@ def test_iteration_floor_reports_per_call_and_per_point():
     floor = bench_iteration_floor(num_envs=2, grid_cells=8, seconds=0.01)
     assert floor["ms_per_call"] > 0.0
     assert floor["ns_per_point"] == pytest.approx(1e6 * floor["ms_per_call"] / (2 * 64))
+
+
+def test_batched_benchmark_passes_scenario_overrides_to_the_env():
+    result = bench_batched(num_envs=2, grid_cells=8, seconds=0.05, warmup_s=0.0,
+                           overrides={"metric": {"fixed_point_iterations": 0}})
+    assert result.batch == 2 and result.env_steps_per_s > 0.0
+    with pytest.raises(ValueError, match="fixed_point_iteration"):
+        bench_batched(num_envs=2, grid_cells=8, seconds=0.05, overrides={"metric": {"fixed_point_iteration": 0}})
