@@ -27,9 +27,20 @@ def test_iteration_floor_reports_per_call_and_per_point():
     assert floor["ns_per_point"] == pytest.approx(1e6 * floor["ms_per_call"] / (2 * 64))
 
 
-def test_batched_benchmark_passes_scenario_overrides_to_the_env():
+def test_batched_benchmark_passes_scenario_overrides_to_the_env(monkeypatch):
+    import flowcov_env.batched as batched
+
+    built = []
+
+    class Recording(batched.BatchedFlowCoverageEnv):
+        def __init__(self, *args, **kwargs):
+            super().__init__(*args, **kwargs)
+            built.append(self.config)
+
+    monkeypatch.setattr(batched, "BatchedFlowCoverageEnv", Recording)
     result = bench_batched(num_envs=2, grid_cells=8, seconds=0.05, warmup_s=0.0,
                            overrides={"metric": {"fixed_point_iterations": 0}})
     assert result.batch == 2 and result.env_steps_per_s > 0.0
+    assert built[0].metric.fixed_point_iterations == 0 and built[0].metric.kind == "warped"
     with pytest.raises(ValueError, match="fixed_point_iteration"):
         bench_batched(num_envs=2, grid_cells=8, seconds=0.05, overrides={"metric": {"fixed_point_iteration": 0}})
