@@ -317,7 +317,7 @@ def _partition_one(b, positions, tile_x, tile_y, tile_start, tile_box, tile_radi
     ``bins_of`` (−1: never) and are reused when this copy's band table is the same (copies in lockstep).
     Returns the copy whose bins ``work`` now holds.
     """
-    scratch, index, point_list, tile_label, tile_cost, bins, per_vessel, per_vessel_int, sums = work
+    scratch, point_list, tile_label, tile_cost, bins, per_vessel, per_vessel_int, sums = work
     n = positions.shape[1]
     n_tiles = tile_start.shape[0] - 1
     speed_sq = speed * speed
@@ -523,7 +523,7 @@ def _work_arrays(n, tile_start, n_cells, n_panels):
     most_panels = 0
     for b in range(n_panels.shape[0]):
         most_panels = max(most_panels, n_panels[b])
-    return (np.empty((11, largest)), np.empty(largest, dtype=np.int64), np.empty((n, largest), dtype=np.int64),
+    return (np.empty((11, largest)), np.empty((n, largest), dtype=np.int64),
             np.empty(n_cells, dtype=np.int64), np.empty(n_cells),
             np.empty((most_panels + 1) * BINS_PER_PANEL, dtype=np.int64), np.empty((6, n)),
             np.empty((2, n), dtype=np.int64), np.empty((n, 4)))
