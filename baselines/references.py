@@ -57,7 +57,7 @@ def reference_task(config: ScenarioConfig, grid: Grid, density: FloatArray, meas
     """The task for the scenario's metric at time ``t`` with the current measured then (m/s)."""
     current: CurrentField = config.current
     state = np.zeros((0,))
-    if config.current.initial_state(np.random.default_rng(0)).size > 0:  # stochastic: freeze the measured w
+    if config.current.state_size > 0:  # stochastic: freeze the measured w
         current = ConstantCurrent(velocity_xy=(float(measured_current[0]), float(measured_current[1])))
     time_matters = config.metric.kind == "warped" and not isinstance(current, ConstantCurrent)
     digest = hashlib.sha1()

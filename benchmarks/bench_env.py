@@ -129,13 +129,13 @@ def bench_breakdown(num_envs: int = 1024, grid_cells: int = 32, scenario: str = 
     actions = rng.uniform(-1, 1, (8, num_envs, env.n_agents, 2))
     for k in range(8):
         env.step(actions[k])
-    model = env._model
+    sim = env.simulation
+    model = sim.model
     stages = {
-        "integrate": lambda: core.integrate(model, env._eta, env._nu, env._coefficients, actions[0], env._current_state,
-                                            env.time, parallel=env.parallel),
-        "partition": lambda: core.partition(model, env._eta[..., :2], env._density, env._current_state, env.time,
-                                            parallel=env.parallel),
-        "observe": env._observe,
+        "integrate": lambda: core.integrate(model, sim.eta, sim.nu, sim.coefficients, actions[0], sim.current_state,
+                                            sim.time, parallel=env.parallel),
+        "partition": sim.partition,
+        "observe": sim.observe,
         "step": lambda: env.step(actions[1]),
     }
     timings = {}

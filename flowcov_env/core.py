@@ -8,12 +8,14 @@ One decision flows one way (STYLE.md, "One step, flowing one way"):
       → :func:`partition`      labels, masses, centroids, cell costs and H, computed once
       → :func:`rewards`        (B, n)
       → :func:`observe`        (B, n, obs) float32, reusing the partition
-      → :func:`global_state`   (B, 8n + 3) for centralised critics
+      → :func:`global_state`   (B, state) for centralised critics (:class:`~flowcov_env.observation.StateLayout`)
 
-Both :class:`flowcov_env.env.FlowCoverageEnv` (B = 1) and :class:`flowcov_env.batched.BatchedFlowCoverageEnv`
-call exactly these functions, so the physics, the partition, the reward and the observation exist once.
-The environments hold the state and the random generators; nothing here keeps state between calls
-except :class:`StepModel`'s cache of the current's panels (a pure function of the time).
+In waypoint mode :func:`waypoint_setpoints` turns the held waypoints into velocity set-points before each
+control period of the step. :class:`flowcov_env.simulation.Simulation` holds the state of B copies and
+strings these functions into one step; both :class:`flowcov_env.env.FlowCoverageEnv` (B = 1) and
+:class:`flowcov_env.batched.BatchedFlowCoverageEnv` step through it, so the physics, the partition, the
+reward and the observation exist once. Nothing here keeps state between calls except
+:class:`StepModel`'s cache of the current's panels (a pure function of the time).
 
 The compiled kernels (numba) are used where they apply, and the numpy references otherwise
 (``StepModel(use_kernels=False)``, or ``FLOWCOV_NUMBA=0``, or a spatially varying current).
@@ -34,6 +36,7 @@ from flowcov_env.fastpath import FastPartition, partition_statistics
 from flowcov_env.observation import (
     ObservationLayout,
     ObservationScales,
+    StateLayout,
     build_observations,
     build_observations_compiled,
 )
@@ -64,6 +67,9 @@ __all__ = [
     "observe",
     "global_state",
     "observation_scales",
+    "waypoint_targets",
+    "waypoint_setpoints",
+    "current_at_vessels",
 ]
 
 #: |u| or |v| beyond this multiple of the full-thrust speed is a numerical blow-up, not physics.
@@ -84,6 +90,7 @@ class StepModel:
     grid: Grid = field(init=False)
     grid_points: FloatArray = field(init=False)
     observation_layout: ObservationLayout = field(init=False)
+    state_layout: StateLayout = field(init=False)
     action_scale: FloatArray = field(init=False)
     setpoint_scale: FloatArray = field(init=False)
     area: float = field(init=False)
@@ -106,6 +113,7 @@ class StepModel:
         points.setflags(write=False)
         set_(self, "grid_points", points)
         set_(self, "observation_layout", ObservationLayout(config.n_vessels, tuple(config.observation_extras)))
+        set_(self, "state_layout", StateLayout(config.n_vessels, config.density.n_kernels))
         set_(self, "action_scale", np.array([config.vessel.thrust_max, config.vessel.torque_max]))
         set_(self, "setpoint_scale", np.array([config.speed_setpoint_max, config.yaw_rate_setpoint_max]))
         x_min, x_max, y_min, y_max = config.region
@@ -133,8 +141,7 @@ class StepModel:
         if self.cache.get("prefetched") or not self.use_kernels or not config.current.is_uniform:
             return
         self.cache["prefetched"] = True
-        state = config.current.initial_state(np.random.default_rng(0))
-        if state.shape[-1] != 0:
+        if config.current.state_size != 0:
             return
         times, t = [], 0.0
         for _ in range(config.max_cycles + 1):  # the clock of an episode, added up as the envs add it
@@ -237,6 +244,7 @@ def integrate(
     current_state: FloatArray,
     t: FloatArray,
     parallel: bool = False,
+    velocity: bool | None = None,
 ) -> tuple[FloatArray, FloatArray, FloatArray, NDArray[np.bool_]]:
     """The vessels one control period later: new η (headings wrapped to [−π, π)), ν, the mean input
     (N, N·m) over the period, and the vessels whose state diverged (B, n), which the caller must refuse.
@@ -244,11 +252,15 @@ def integrate(
     Args:
         eta, nu: (B, n, 3); coefficients (B, n, 6); action (B, n, 2) in [−1, 1]; current_state (B, k);
             t (B,) s.
+        velocity: the action is a velocity-mode set-point (default: unless the scenario is in thrust mode;
+            waypoint mode steps through velocity set-points).
     """
     config = model.config
     h = config.control_period / config.physics_substeps
     current = config.current
-    if config.action_mode == "thrust":
+    if velocity is None:
+        velocity = config.action_mode != "thrust"
+    if not velocity:
         tau = action * model.action_scale
         setpoint = tau
     else:
@@ -258,12 +270,13 @@ def integrate(
         eta_out, nu_out, tau_mean = np.empty_like(eta), np.empty_like(nu), np.empty(action.shape)
         sound = np.empty(action.shape[:-1], dtype=np.bool_)
         run = integrate_uniform_parallel if parallel and eta.shape[0] > 1 else integrate_uniform_kernel
-        run(eta, nu, coefficients, tau, setpoint, config.action_mode == "velocity",
+        run(eta, nu, coefficients, tau, setpoint, velocity,
             config.vessel.coefficients, float(config.tracking_gain), model.action_scale,
             _stage_currents(model, current_state, t, h, config.physics_substeps), h,
             model.speed_limit, eta_out, nu_out, tau_mean, sound)
     else:
-        eta_out, nu_out, tau_mean = _integrate_numpy(model, eta, nu, coefficients, tau, setpoint, current_state, t, h)
+        eta_out, nu_out, tau_mean = _integrate_numpy(model, eta, nu, coefficients, tau, setpoint, current_state, t, h,
+                                                     velocity)
         sound = state_is_sound(*np.moveaxis(eta_out, -1, 0), *np.moveaxis(nu_out, -1, 0), model.speed_limit)
     bad = ~sound
     np.mod(eta_out[..., 2] + math.pi, 2 * math.pi, out=eta_out[..., 2])
@@ -298,7 +311,7 @@ def _stage_currents_now(current, current_state, t, h, substeps) -> FloatArray:
     return np.ascontiguousarray(np.moveaxis(w, 2, 0))
 
 
-def _integrate_numpy(model, eta, nu, coefficients, tau, setpoint, current_state, t, h):
+def _integrate_numpy(model, eta, nu, coefficients, tau, setpoint, current_state, t, h, velocity):
     """The numpy reference integrator (any current, spatially varying included)."""
     config = model.config
     current = config.current
@@ -309,7 +322,7 @@ def _integrate_numpy(model, eta, nu, coefficients, tau, setpoint, current_state,
     tau_sum = np.zeros_like(tau)
     with np.errstate(over="ignore", invalid="ignore"):  # a blow-up is detected and reported by the caller
         for substep in range(config.physics_substeps):
-            if config.action_mode == "velocity":
+            if velocity:
                 tau = velocity_tracking_input(nu, setpoint, config.vessel.coefficients, config.tracking_gain,
                                               model.action_scale)
             eta, nu = rk4_substep(eta, nu, tau, coefficients, current_at, t + substep * h, h)
@@ -359,7 +372,10 @@ def rewards(model: StepModel, cost: FloatArray, previous_cost: FloatArray, cell_
         values = np.broadcast_to((previous_cost[:, None] - cost[:, None]) / href, cell_costs.shape)
     else:
         values = -n * cell_costs / href
-    return values - config.boundary_penalty * distance_outside(model, positions) / math.sqrt(model.area / n)
+    outside = distance_outside(model, positions) / math.sqrt(model.area / n)
+    if config.boundary_penalty_shape == "saturating":
+        outside = np.tanh(outside)
+    return values - config.boundary_penalty * outside
 
 
 def observation_scales(model: StepModel, density_peak: float | FloatArray) -> ObservationScales:
@@ -444,26 +460,69 @@ def global_state(
     weights: FloatArray,
     cycle: FloatArray,
 ) -> NDArray[np.float32]:
-    """Global state (B, 8n + 3) float32: per vessel its normalised position (2), heading (cos ψ, sin ψ),
-    body velocities (3) and measured density, then the current / U and the time fraction."""
+    """Global state (B, size) float32 laid out by :class:`~flowcov_env.observation.StateLayout`: the vessels
+    (normalised as in their observations), the density's kernel centres and relative weights, w(t) / U and
+    the time fraction, each clipped to its bound."""
     batch = eta.shape[0]
-    positions = (eta[..., :2] - np.asarray(scales.centre_m)) / np.asarray(scales.half_extent_m)
+    centre, half = np.asarray(scales.centre_m), np.asarray(scales.half_extent_m)
+    positions = (eta[..., :2] - centre) / half
     heading = np.stack([np.cos(eta[..., 2]), np.sin(eta[..., 2])], axis=-1)
     body = nu / np.array([scales.speed_mps, scales.speed_mps, scales.yaw_rate_radps])
     phi = measured_density(model, eta[..., :2], centres, weights)
     peak = np.asarray(scales.density_peak, dtype=np.float64).reshape(-1, 1)
-    w = np.asarray(model.config.current.uniform_velocity(current_state, t)).reshape(batch, 2) / scales.current_mps
+    w = current_at_vessels(model, current_state, centre[None, None, :].repeat(batch, 0), t)[:, 0] / scales.current_mps
     per_vessel = np.concatenate([positions, heading, body, (phi / peak)[..., None]], axis=-1).reshape(batch, -1)
+    kernel_centres = ((centres - centre) / half).reshape(batch, -1)
+    relative_weights = weights / np.maximum(weights.max(axis=-1, keepdims=True), np.finfo(float).tiny)
     fraction = (np.asarray(cycle, dtype=np.float64) / model.config.max_cycles).reshape(batch, 1)
-    return np.concatenate([per_vessel, w, fraction], axis=-1).astype(np.float32)
+    low, high = model.state_layout.bounds()
+    state = np.concatenate([per_vessel, kernel_centres, relative_weights, w, fraction], axis=-1).astype(np.float32)
+    return np.clip(state, low, high)
+
+
+def current_at_vessels(model: StepModel, current_state: FloatArray, positions: FloatArray, t: FloatArray) -> FloatArray:
+    """w at each vessel, (B, n, 2) m/s, for positions (B, n, 2) (a uniform current through the time cache)."""
+    current = model.config.current
+    if current.is_uniform:
+        return np.broadcast_to(current_now(model, current_state, t)[:, None, :], positions.shape)
+    return np.asarray(current.velocity(current_state, positions, t))
+
+
+def waypoint_targets(model: StepModel, positions: FloatArray, action: FloatArray) -> FloatArray:
+    """Waypoints p + reach·a clipped to Q, (B, n, 2) m, from positions (B, n, 2) and actions in [−1, 1]²."""
+    targets = positions + model.config.waypoint.reach * action
+    return np.clip(targets, model.region_low, model.region_high)
+
+
+def waypoint_setpoints(model: StepModel, eta: FloatArray, targets: FloatArray, current: FloatArray) -> FloatArray:
+    """Velocity-mode actions (B, n, 2) in [−1, 1] that steer each vessel to its waypoint (line of sight).
+
+    With d = target − p, the arrival ramp g = clip(‖d‖/R − 1, 0, 1) (R the arrival radius), the ground
+    velocity demand v_g = g·min(k_s‖d‖, s_max)·d/‖d‖ and the through-water demand v_w = v_g − w (w the
+    current the vessel measures): the bearing error e = wrap(atan2 v_w − ψ), u* = ‖v_w‖·max(cos e, 0) (it
+    turns before it runs, ahead only) and r* = k_ψ·e·min(1, ‖v_w‖/(k_s R)) (no turning on the spot
+    when nothing is asked). Inside R in still water both are 0; in a current the vessel holds station
+    bow into it. Actions are u*/speed_setpoint_max and r*/yaw_rate_setpoint_max, clipped.
+    """
+    config = model.config
+    law = config.waypoint
+    d = targets - eta[..., :2]
+    distance = np.hypot(d[..., 0], d[..., 1])
+    ramp = np.clip(distance / law.arrival_radius - 1.0, 0.0, 1.0)
+    ground = ramp * np.minimum(law.speed_gain * distance, law.speed_max) / np.maximum(distance, 1e-12)
+    demand = ground[..., None] * d - current
+    speed = np.hypot(demand[..., 0], demand[..., 1])
+    error = np.arctan2(demand[..., 1], demand[..., 0]) - eta[..., 2]
+    error = (error + math.pi) % (2.0 * math.pi) - math.pi
+    surge = speed * np.maximum(np.cos(error), 0.0)
+    yaw = law.yaw_gain * error * np.minimum(1.0, speed / (law.speed_gain * law.arrival_radius))
+    out = np.empty(eta.shape[:-1] + (2,))
+    out[..., 0] = np.clip(surge / config.speed_setpoint_max, -1.0, 1.0)
+    out[..., 1] = np.clip(yaw / config.yaw_rate_setpoint_max, -1.0, 1.0)
+    return out
 
 
 def unbatched(stats: CellStatistics, index: int = 0) -> CellStatistics:
     """Copy ``index`` of batched statistics (views)."""
     return CellStatistics(labels=stats.labels[index], masses=stats.masses[index], centroids=stats.centroids[index],
                           cell_costs=stats.cell_costs[index], unreachable_mass=stats.unreachable_mass[index])
-
-
-def as_batch(value: Any) -> Any:
-    """``value`` with a leading batch axis of 1 (a view)."""
-    return np.asarray(value)[None]

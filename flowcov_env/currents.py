@@ -54,6 +54,9 @@ class CurrentField(ABC):
     #: present value), so the warped fixed point of MODEL §4 is the frozen-current time itself.
     mean_is_present: bool = False
 
+    #: Width k of the current's state array (0: deterministic, a function of the time alone).
+    state_size: int = 0
+
     def initial_state(self, rng: np.random.Generator, batch_shape: tuple[int, ...] = ()) -> FloatArray:
         """State at t = 0 for ``batch_shape`` copies (deterministic currents carry no state)."""
         return np.zeros(batch_shape + (0,))
@@ -268,6 +271,7 @@ class GaussMarkovCurrent(CurrentField):
     direction_spread: float = math.pi / 2
 
     mean_is_present = True
+    state_size = 2  # (V_c, φ_c − μ_φ)
 
     def __post_init__(self) -> None:
         low, high = self.speed_bounds

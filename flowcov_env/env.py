@@ -88,7 +88,6 @@ with `on_numerical_failure="truncate"`, ends the episode keeping the last good s
 
 from __future__ import annotations
 
-import functools
 from typing import Any
 
 import numpy as np
@@ -100,18 +99,15 @@ from pettingzoo.utils.conversions import parallel_to_aec
 from flowcov_env import core
 from flowcov_env.core import DIVERGENCE_FACTOR, StepModel
 from flowcov_env.density import mixture_density
-from flowcov_env.observation import ObservationLayout
+from flowcov_env.observation import ObservationLayout, StateLayout
 from flowcov_env.partition import CellStatistics, Grid
 from flowcov_env.scenarios import ScenarioConfig, make_scenario
+from flowcov_env.simulation import Simulation, SimulationError
 
 FloatArray = NDArray[np.float64]
 
 __all__ = ["FlowCoverageEnv", "SimulationError", "parallel_env", "env", "raw_env", "DIVERGENCE_FACTOR",
            "validate_action_dict", "resolve_config"]
-
-
-class SimulationError(FloatingPointError):
-    """The simulated state became non-finite or diverged; the env's state is left as it was before the step."""
 
 
 def resolve_config(scenario: str | ScenarioConfig, max_cycles: int | None, overrides: dict[str, Any]) -> ScenarioConfig:
@@ -133,7 +129,8 @@ def validate_action_dict(actions: Any, agents: list[str]) -> FloatArray:
     out = None
     if len(actions) == len(agents) and all(a in actions for a in agents):
         try:
-            out = np.array([actions[a] for a in agents], dtype=np.float64)
+            raw = np.array([actions[a] for a in agents])
+            out = raw.astype(np.float64) if raw.dtype.kind in "biuf" else None
         except (ValueError, TypeError):
             out = None
         if out is not None and (out.shape != (len(agents), 2) or not np.isfinite(out).all()):
@@ -145,7 +142,10 @@ def validate_action_dict(actions: Any, agents: list[str]) -> FloatArray:
             raise ValueError(f"actions must have exactly the live agents' keys: missing {missing}, unexpected {extra}")
         out = np.empty((len(agents), 2))
         for index, agent in enumerate(agents):
-            value = np.asarray(actions[agent], dtype=np.float64)
+            raw = np.asarray(actions[agent])
+            if raw.dtype.kind not in "biuf":
+                raise ValueError(f"action of {agent!r} must be real numbers, got dtype {raw.dtype}")
+            value = raw.astype(np.float64)
             if value.shape != (2,):
                 raise ValueError(f"action of {agent!r} must have shape (2,), got {value.shape}")
             if not np.all(np.isfinite(value)):
@@ -176,61 +176,34 @@ class FlowCoverageEnv(ParallelEnv):
         config = resolve_config(scenario, max_cycles, overrides)
         self.config: ScenarioConfig = config
         self.render_mode = render_mode
-        self.max_cycles: int = config.max_cycles
-        self._model = StepModel(config)
-        self.grid: Grid = self._model.grid
-        self._grid_points = self._model.grid_points
+        #: env steps per episode (control periods / the periods one waypoint step spans)
+        self.max_cycles: int = config.max_cycles // config.hold_periods
+        model = StepModel(config)
+        self.grid: Grid = model.grid
         self.possible_agents = [f"asv_{i}" for i in range(config.n_vessels)]
         self.agents: list[str] = []
-        self.observation_layout: ObservationLayout = self._model.observation_layout
-        self._action_scale = self._model.action_scale
-        self._area = self._model.area
-        self._sigmas = self._model.sigmas
+        self.simulation = Simulation(model, 1, self.possible_agents)
+        self.observation_layout: ObservationLayout = model.observation_layout
+        self.state_layout: StateLayout = model.state_layout
         self._observation_space = spaces.Box(*self.observation_layout.bounds(), dtype=np.float32)
         self._action_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
-        self.state_space = spaces.Box(-np.inf, np.inf, (8 * config.n_vessels + 3,), np.float32)
-        self._rng = np.random.default_rng()
+        self.state_space = spaces.Box(*self.state_layout.bounds(), dtype=np.float32)
         self._renderer: Any = None
         self._episode_started = False
-        self.time = 0.0
-        self.cycle = 0
+        self._tracks: list[FloatArray] = []
 
     # ------------------------------------------------------------------ PettingZoo API
-    @functools.lru_cache(maxsize=None)
     def observation_space(self, agent: str) -> spaces.Box:
         return self._observation_space
 
-    @functools.lru_cache(maxsize=None)
     def action_space(self, agent: str) -> spaces.Box:
         return self._action_space
 
     def reset(self, seed: int | None = None, options: dict | None = None) -> tuple[dict, dict]:
-        if seed is not None:
-            self._rng = np.random.default_rng(seed)
-        model, n = self._model, self.config.n_vessels
-        model.prefetch()
-        start = core.draw_episode(model, self._rng)
-        # every array of the state keeps a leading batch axis of 1: the pipeline's functions are batched
-        self._eta_b = start.eta[None]
-        self._nu_b = np.zeros((1, n, 3))
-        self._coefficients_b = start.coefficients[None]
-        self._kernel_centres, self._kernel_weights = start.kernel_centres, start.kernel_weights
-        self._centres_b, self._weights_b = start.kernel_centres[None], start.kernel_weights[None]
-        self._density_grid = start.density_grid
-        self._density_b = start.density_grid[None]
-        self._current_state = start.current_state
-        self.time = 0.0
-        self.cycle = 0
-        self._last_tau = np.zeros((n, 2))
-        self._effort = np.zeros(n)
+        simulation = self.simulation
+        simulation.reset([seed])
         self.agents = list(self.possible_agents)
-        self._h_ref = start.cost_reference
-        self._h_ref_b = np.array([start.cost_reference])
-        self.observation_scales = core.observation_scales(model, start.density_peak)
-        self._stats_b = self._partition_b(self._eta_b[..., :2])
-        self._stats = core.unbatched(self._stats_b)
-        self._previous_cost = float(self._stats.total_cost)
-        self._tracks = [self._eta_b[0, :, :2].copy()]
+        self._tracks = [simulation.eta[0, :, :2].copy()]
         self._episode_started = True
         observations = self._observe()
         infos = self._infos(numerical_failure=False)
@@ -243,33 +216,18 @@ class FlowCoverageEnv(ParallelEnv):
             raise RuntimeError("call reset() before step()")
         if not self.agents:
             raise RuntimeError("the episode has ended (all agents truncated); call reset()")
-        model, config = self._model, self.config
         action = validate_action_dict(actions, self.agents)
-        t = np.array([self.time])
-        eta, nu, tau_mean, bad = core.integrate(model, self._eta_b, self._nu_b, self._coefficients_b, action[None],
-                                                self._current_state[None], t)
-        if bad.any():
-            error = self._divergence(eta[0], nu[0], bad[0])
-            if config.on_numerical_failure == "raise":
-                raise error
-            return self._fail(str(error))
-        self._eta_b, self._nu_b = eta, nu
-        self._last_tau = tau_mean[0]
-        self._effort += np.sum((self._last_tau / self._action_scale) ** 2, axis=-1) * config.control_period
-        self._current_state = core.advance_current(model, self._current_state[None], t, [self._rng])[0]
-        self.time += config.control_period
-        self.cycle += 1
-        self._stats_b = self._partition_b(eta[..., :2])
-        self._stats = stats = core.unbatched(self._stats_b)
-        cost = float(stats.total_cost)
-        values = core.rewards(model, np.array([cost]), np.array([self._previous_cost]), self._stats_b.cell_costs,
-                              eta[..., :2], self._h_ref_b)[0]
-        rewards = dict(zip(self.possible_agents, values.tolist()))
-        self._previous_cost = cost
-        self._tracks.append(eta[0, :, :2].copy())
+        outcome = self.simulation.step(action[None])
+        failed = bool(outcome.failed[0])
         observations = self._observe()
-        infos = self._infos(numerical_failure=False)
-        truncated = self.cycle >= self.max_cycles
+        infos = self._infos(numerical_failure=failed)
+        if failed:
+            for info in infos.values():
+                info["failure_message"] = outcome.message
+        else:
+            self._tracks.append(self.simulation.eta[0, :, :2].copy())
+        rewards = dict(zip(self.possible_agents, outcome.rewards[0].tolist()))
+        truncated = bool(outcome.ended[0])
         terminations = dict.fromkeys(self.agents, False)
         truncations = dict.fromkeys(self.agents, truncated)
         if truncated:
@@ -279,12 +237,10 @@ class FlowCoverageEnv(ParallelEnv):
         return observations, rewards, terminations, truncations, infos
 
     def state(self) -> NDArray[np.float32]:
-        """Global state for centralised critics, (8n + 3,): per vessel its normalised position (2),
-        heading (cos ψ, sin ψ), body velocities (3) and measured density, then the current / U and the
-        time fraction (the same normalisation as the observations)."""
-        return core.global_state(self._model, self.observation_scales, self._eta_b, self._nu_b,
-                                 self._current_state[None], np.array([self.time]), self._centres_b,
-                                 self._weights_b, np.array([self.cycle]))[0]
+        """Global state for centralised critics (``state_space``), laid out by
+        :class:`~flowcov_env.observation.StateLayout`: the vessels, the density's kernel centres and
+        weights, the current and the time fraction."""
+        return self.simulation.state()[0]
 
     def render(self) -> NDArray[np.uint8] | None:
         if self.render_mode is None:
@@ -307,17 +263,32 @@ class FlowCoverageEnv(ParallelEnv):
         """Q = (x_min, x_max, y_min, y_max), m."""
         return self.config.region
 
+    @property
+    def time(self) -> float:
+        """The episode's clock, s."""
+        return float(self.simulation.time[0])
+
+    @property
+    def cycle(self) -> int:
+        """Control periods elapsed in the episode."""
+        return int(self.simulation.cycle[0])
+
+    @property
+    def observation_scales(self):
+        """The divisors of this episode's observations (:class:`~flowcov_env.observation.ObservationScales`)."""
+        return core.observation_scales(self.simulation.model, float(self.simulation.density_peak[0]))
+
     def density(self, points: FloatArray) -> FloatArray:
         """The true φ at ``points`` (..., 2) m of the current episode."""
         points = np.asarray(points, dtype=np.float64)
-        flat = points.reshape(-1, 2)
-        return mixture_density(flat, self._kernel_centres, self._sigmas, self._kernel_weights).reshape(points.shape[:-1])
+        centres, sigmas, weights = self.kernel_parameters
+        return mixture_density(points.reshape(-1, 2), centres, sigmas, weights).reshape(points.shape[:-1])
 
     def current(self, points: FloatArray, t: float | None = None) -> FloatArray:
         """w (m/s) at ``points`` (..., 2) m and time ``t`` s (now by default; a stochastic current's present state)."""
         points = np.asarray(points, dtype=np.float64)
         flat = points.reshape(-1, 2)
-        w = self.config.current.velocity(self._current_state, flat, self.time if t is None else t)
+        w = self.config.current.velocity(self.simulation.current_state[0], flat, self.time if t is None else t)
         return np.asarray(w).reshape(points.shape)
 
     def coverage_cost(self, positions: FloatArray) -> float:
@@ -327,113 +298,84 @@ class FlowCoverageEnv(ParallelEnv):
     def partition_statistics(self, positions: FloatArray | None = None) -> CellStatistics:
         """Labels, masses, centroids and cell costs for ``positions`` (n, 2) m (the vessels' by default)."""
         if positions is None:
-            return self._stats
-        return core.unbatched(self._partition_b(np.asarray(positions, dtype=np.float64)[None]))
+            return core.unbatched(self.simulation.stats)
+        return core.unbatched(self.simulation.partition(np.asarray(positions, dtype=np.float64)[None]))
 
     @property
     def vessel_states(self) -> tuple[FloatArray, FloatArray]:
         """Copies of η (n, 3) and ν (n, 3)."""
-        return self._eta_b[0].copy(), self._nu_b[0].copy()
+        return self.simulation.eta[0].copy(), self.simulation.nu[0].copy()
 
     @property
     def density_grid(self) -> FloatArray:
         """φ at the grid points (C,), the quadrature the cost uses."""
-        return self._density_grid
+        return self.simulation.density[0]
 
     @property
     def kernel_parameters(self) -> tuple[FloatArray, FloatArray, FloatArray]:
         """Kernel centres (m, 2) m, widths σ (m,) m and the true weights a (m,) of this episode."""
-        return self._kernel_centres, self._sigmas, self._kernel_weights
+        return self.simulation.centres[0], self.simulation.model.sigmas, self.simulation.weights[0]
 
     @property
     def cost_reference(self) -> float:
         """H_ref = M_Q·|Q|/n, the reward's normalisation."""
-        return self._h_ref
+        return float(self.simulation.cost_reference[0])
 
     @property
     def tracks(self) -> FloatArray:
-        """Positions at every decision so far, (cycles + 1, n, 2) m."""
+        """Positions at every step so far, (steps + 1, n, 2) m."""
         return np.asarray(self._tracks)
 
     @property
     def control_effort(self) -> FloatArray:
         """∫ (τ_u/τ_u,max)² + (τ_r/τ_r,max)² dt per vessel so far, s."""
-        return self._effort.copy()
+        return self.simulation.effort[0].copy()
 
     @property
     def last_inputs(self) -> FloatArray:
-        """Thrust and torque averaged over the last decision, (n, 2) in N and N·m."""
-        return self._last_tau.copy()
+        """Thrust and torque averaged over the last control period, (n, 2) in N and N·m."""
+        return self.simulation.last_tau[0].copy()
+
+    @property
+    def waypoints(self) -> FloatArray:
+        """The vessels' present waypoints, (n, 2) m (their start positions until a waypoint step)."""
+        return self.simulation.targets[0].copy()
 
     # ------------------------------------------------------------------ internals
-    @property
-    def _eta(self) -> FloatArray:
-        return self._eta_b[0]
-
-    @property
-    def _nu(self) -> FloatArray:
-        return self._nu_b[0]
-
-    @property
-    def _coefficients(self) -> FloatArray:
-        """The vessels' coefficients (n, 6), a view: writing it changes the model of this episode."""
-        return self._coefficients_b[0]
-
-    def _partition_b(self, positions: FloatArray) -> CellStatistics:
-        return core.partition(self._model, positions, self._density_b, self._current_state[None],
-                              np.array([self.time]))
-
-    def _divergence(self, eta: FloatArray, nu: FloatArray, bad: NDArray[np.bool_]) -> SimulationError:
-        which = [self.possible_agents[i] for i in np.flatnonzero(bad)]
-        return SimulationError(
-            f"vessel state diverged at t = {self.time:.6g} s (cycle {self.cycle}) for {which}: "
-            f"eta = {eta[bad].tolist()}, nu = {nu[bad].tolist()}; the env state was not changed"
-        )
-
     def _observe(self) -> dict[str, NDArray[np.float32]]:
-        obs = core.observe(self._model, self.observation_scales, self._eta_b, self._nu_b, self._current_state[None],
-                           np.array([self.time]), self._centres_b, self._weights_b, np.array([self.cycle]),
-                           self._stats_b.centroids)[0]
-        return dict(zip(self.possible_agents, obs))
+        return dict(zip(self.possible_agents, self.simulation.observe()[0]))
 
     def _infos(self, numerical_failure: bool) -> dict[str, dict[str, Any]]:
-        stats, cost = self._stats, float(self._stats.total_cost)
-        positions = self._eta_b[0, :, :2].copy()
-        centroids = stats.centroids.copy()
-        cell_costs = stats.cell_costs.tolist()
-        masses = stats.masses.tolist()
+        arrays = self.simulation.infos(np.array([numerical_failure]))
+        cost, normalized = float(arrays["coverage_cost"][0]), float(arrays["normalized_cost"][0])
+        cell_costs, masses = arrays["cell_cost"][0].tolist(), arrays["cell_mass"][0].tolist()
+        positions, centroids, waypoints = arrays["position"][0], arrays["centroid"][0].copy(), arrays["waypoint"][0]
         return {
             agent: {
                 "coverage_cost": cost,
+                "normalized_cost": normalized,
                 "cell_cost": cell_costs[i],
                 "position": positions[i],
                 "cell_mass": masses[i],
                 "centroid": centroids[i],
+                "waypoint": waypoints[i],
                 "numerical_failure": numerical_failure,
             }
             for i, agent in enumerate(self.possible_agents)
         }
 
-    def _fail(self, message: str) -> tuple[dict, dict, dict, dict, dict]:
-        observations = self._observe()
-        infos = self._infos(numerical_failure=True)
-        for info in infos.values():
-            info["failure_message"] = message
-        rewards = dict.fromkeys(self.agents, 0.0)
-        terminations = dict.fromkeys(self.agents, False)
-        truncations = dict.fromkeys(self.agents, True)
-        self.agents = []
-        return observations, rewards, terminations, truncations, infos
-
 
 def parallel_env(**kwargs: Any) -> FlowCoverageEnv:
-    """The native parallel environment; arguments as in the module docstring."""
     return FlowCoverageEnv(**kwargs)
 
 
 def env(**kwargs: Any):
-    """The AEC form, through PettingZoo's ``parallel_to_aec`` (order-enforcing)."""
     return parallel_to_aec(parallel_env(**kwargs))
 
+
+# The package rebinds ``flowcov_env.env`` to the AEC factory, so the factories carry the documentation:
+# ``help(flowcov_env.env)`` and ``help(flowcov_env.parallel_env)`` print this module's docstring.
+parallel_env.__doc__ = "The native parallel environment.\n\n" + __doc__
+env.__doc__ = "The AEC form, through PettingZoo's ``parallel_to_aec`` (order-enforcing).\n\n" + __doc__
 
 raw_env = FlowCoverageEnv

@@ -212,7 +212,7 @@ class FastPartition:
 
     def prefetch(self, times: FloatArray) -> None:
         """Fit and cache the tables of a stateless current at ``times`` (s) in one vectorised pass."""
-        if not self.warped or self.current.initial_state(np.random.default_rng(0)).shape[-1] != 0:
+        if not self.warped or self.current.state_size != 0:
             return
         times = np.asarray(times, dtype=np.float64)
         missing = [k for k, value in enumerate(times) if (float(value), self.n_panels) not in self._cache]

@@ -23,7 +23,8 @@ from flowcov_env._numba import njit, prange
 
 FloatArray = NDArray[np.float64]
 
-__all__ = ["ObservationLayout", "ObservationScales", "build_observations", "build_observations_compiled", "FAR_BOUND"]
+__all__ = ["ObservationLayout", "ObservationScales", "StateLayout", "build_observations", "build_observations_compiled",
+           "FAR_BOUND"]
 
 #: Normalised positions, speeds and the current are clipped to ±FAR_BOUND (a vessel 1.5 sides outside Q,
 #: or 4 × its full-thrust speed); relative positions to twice that.
@@ -110,6 +111,62 @@ class ObservationLayout:
         if "centroid" in parts:
             out["centroid"] = out["position"] + parts["centroid"] * scales.relative_m
         return out
+
+
+@dataclass(frozen=True)
+class StateLayout:
+    """Ordered features of the global state ``env.state()`` for centralised critics: (name, width, low, high).
+
+    It carries everything the reward depends on, so a critic can predict it (also with random weights):
+      ``vessels`` (8n) per vessel, as in its observation: position (2), heading (2), body velocity (3),
+      measured density (1);
+      ``kernel_centres`` (2m) the density's kernel centres μ_j mapped like positions (Q → [−1, 1]²);
+      ``kernel_weights`` (m) its weights a_j / max_j a_j;
+      ``current`` (2) w(t) / U (a uniform current's whole state, with the time);
+      ``time`` (1) the episode's fraction elapsed.
+    Entries are clipped to the bounds, which are also ``state_space``'s (finite).
+    """
+
+    n_vessels: int
+    n_kernels: int
+
+    @property
+    def features(self) -> tuple[tuple[str, int, float, float], ...]:
+        far = FAR_BOUND
+        return (("vessels", 8 * self.n_vessels, -far, far), ("kernel_centres", 2 * self.n_kernels, -far, far),
+                ("kernel_weights", self.n_kernels, 0.0, 1.0), ("current", 2, -far, far), ("time", 1, 0.0, 1.0))
+
+    @property
+    def size(self) -> int:
+        return sum(feature[1] for feature in self.features)
+
+    def slices(self) -> dict[str, slice]:
+        out, start = {}, 0
+        for name, width, _, _ in self.features:
+            out[name] = slice(start, start + width)
+            start += width
+        return out
+
+    def bounds(self) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
+        """Per-entry low and high of the state vector (float32)."""
+        low = np.concatenate([np.full(width, lo) for _, width, lo, _ in self.features]).astype(np.float32)
+        high = np.concatenate([np.full(width, hi) for _, width, _, hi in self.features]).astype(np.float32)
+        return low, high
+
+    def unpack(self, state: FloatArray, scales: ObservationScales) -> dict[str, FloatArray]:
+        """Physical quantities from states (..., size): kernel centres in m, weights relative, w in m/s."""
+        x = np.asarray(state, dtype=np.float64)
+        parts = {name: x[..., s] for name, s in self.slices().items()}
+        centre, half = np.asarray(scales.centre_m), np.asarray(scales.half_extent_m)
+        vessels = parts["vessels"].reshape(x.shape[:-1] + (self.n_vessels, 8))
+        return {
+            "position": centre + vessels[..., 0:2] * half,
+            "heading": np.arctan2(vessels[..., 3], vessels[..., 2]),
+            "kernel_centres": centre + parts["kernel_centres"].reshape(x.shape[:-1] + (self.n_kernels, 2)) * half,
+            "kernel_weights": parts["kernel_weights"],
+            "current": parts["current"] * scales.current_mps,
+            "time": parts["time"][..., 0] * scales.episode_cycles,
+        }
 
 
 def build_observations(

@@ -25,11 +25,16 @@ from flowcov_env.currents import (
 )
 from flowcov_env.density import DensityConfig
 from flowcov_env.metric import MetricConfig
+from flowcov_env.validation import require_finite
 from flowcov_env.vessel import ASV_10M, CYBERSHIP2, VesselParams
 
-__all__ = ["ScenarioConfig", "SCENARIOS", "make_scenario", "CURRENT_KINDS"]
+__all__ = ["ScenarioConfig", "WaypointConfig", "SCENARIOS", "make_scenario", "CURRENT_KINDS", "ACTION_MODES"]
 
-ActionMode = Literal["thrust", "velocity"]
+#: What an action means (env docstring, Action Space).
+ACTION_MODES = ("thrust", "velocity", "waypoint")
+
+ActionMode = Literal["thrust", "velocity", "waypoint"]
+PenaltyShape = Literal["linear", "saturating"]
 RewardMode = Literal["team", "improvement", "local"]
 FailureMode = Literal["raise", "truncate"]
 
@@ -44,6 +49,38 @@ CURRENT_KINDS: dict[str, type[CurrentField]] = {
 
 #: Observation extras a scenario may switch on; see the env docstring.
 OBSERVATION_EXTRAS = ("centroid",)
+
+
+@dataclass(frozen=True)
+class WaypointConfig:
+    """The waypoint action interface (``action_mode="waypoint"``): one step sets a waypoint, held ``hold`` s.
+
+    The action a ∈ [−1, 1]² is a displacement in Q's frame: the waypoint is p + ``reach``·a (p the vessel's
+    position when it decides), clipped to Q. For the ``hold`` seconds of the step, at every control period, a
+    line-of-sight law (:func:`flowcov_env.core.waypoint_setpoints`) turns it into velocity-mode set-points:
+    it asks for the ground velocity v_g = g·min(``speed_gain``·‖d‖, ``speed_max``)·d/‖d‖ towards the
+    waypoint (d = waypoint − p, g the arrival ramp: 0 within ``arrival_radius``, 1 beyond twice it), takes
+    out the current w the vessel measures (through-water velocity v_w = v_g − w, so inside the arrival
+    radius the vessel holds station bow into the current) and steers the bow along v_w at ``yaw_gain``.
+
+    Attributes:
+        hold: seconds one step spans, a whole number of control periods.
+        reach: displacement at ‖a‖∞ = 1 per axis, m.
+        speed_gain: ground-speed demand per metre to the waypoint, 1/s.
+        speed_max: bound of the ground-speed demand, m/s.
+        yaw_gain: yaw-rate demand per radian of bearing error, 1/s.
+        arrival_radius: no ground-speed demand within this distance of the waypoint, m.
+    """
+
+    hold: float = 10.0
+    reach: float = 10.0
+    speed_gain: float = 0.1
+    speed_max: float = 0.3
+    yaw_gain: float = 0.5
+    arrival_radius: float = 1.0
+
+    def __post_init__(self) -> None:
+        require_finite(self, ("hold", "reach", "speed_gain", "speed_max", "yaw_gain", "arrival_radius"))
 
 
 @dataclass(frozen=True)
@@ -63,12 +100,16 @@ class ScenarioConfig:
         control_period: time between decisions, s.
         physics_substeps: RK4 steps per decision (physics step = control_period / substeps).
         max_cycles: decisions per episode before truncation.
-        action_mode: ``"thrust"`` (normalised τ_u, τ_r) or ``"velocity"`` (normalised u*, r* set-points).
+        action_mode: ``"thrust"`` (normalised τ_u, τ_r), ``"velocity"`` (normalised u*, r* set-points) or
+            ``"waypoint"`` (a displacement held for ``waypoint.hold`` s, tracked by line-of-sight guidance).
+        waypoint: the waypoint interface (:class:`WaypointConfig`), used when ``action_mode="waypoint"``.
         speed_setpoint_max: u* at action 1 in velocity mode, m/s (the range is [−u*/4, u*]).
         yaw_rate_setpoint_max: |r*| at action ±1 in velocity mode, rad/s.
         tracking_gain: bandwidth of the velocity inner loop, 1/s.
         reward: ``"team"``, ``"improvement"`` or ``"local"`` (env docstring, Rewards).
         boundary_penalty: reward lost per vessel per decision per (distance outside Q / √(|Q|/n)).
+        boundary_penalty_shape: ``"linear"`` in that distance, or ``"saturating"``: boundary_penalty·tanh(it),
+            never more than ``boundary_penalty`` per vessel and decision.
         observation_extras: optional observation features, a subset of ``("centroid",)``.
         on_numerical_failure: ``"raise"`` a :class:`SimulationError`, or ``"truncate"`` with ``infos[a]["numerical_failure"]``.
     """
@@ -86,11 +127,13 @@ class ScenarioConfig:
     physics_substeps: int = 4
     max_cycles: int = 400
     action_mode: ActionMode = "thrust"
+    waypoint: WaypointConfig = field(default_factory=WaypointConfig)
     speed_setpoint_max: float = 1.2
     yaw_rate_setpoint_max: float = 0.6
     tracking_gain: float = 1.0
     reward: RewardMode = "team"
     boundary_penalty: float = 1.0
+    boundary_penalty_shape: PenaltyShape = "linear"
     observation_extras: tuple[str, ...] = ()
     on_numerical_failure: FailureMode = "raise"
 
@@ -108,12 +151,21 @@ class ScenarioConfig:
         require(math.isfinite(self.control_period) and self.control_period > 0, "control_period", "must be > 0 s")
         require(isinstance(self.physics_substeps, int) and self.physics_substeps >= 1, "physics_substeps", "must be an integer ≥ 1")
         require(isinstance(self.max_cycles, int) and self.max_cycles >= 1, "max_cycles", "must be an integer ≥ 1")
-        require(self.action_mode in ("thrust", "velocity"), "action_mode", "must be 'thrust' or 'velocity'")
+        require(self.action_mode in ACTION_MODES, "action_mode", f"must be one of {ACTION_MODES}")
+        require(isinstance(self.waypoint, WaypointConfig), "waypoint", "must be a WaypointConfig")
+        periods = self.waypoint.hold / self.control_period
+        require(abs(periods - round(periods)) < 1e-9 and round(periods) >= 1, "waypoint",
+                f"hold must be a whole number ≥ 1 of control periods ({self.control_period} s)")
+        if self.action_mode == "waypoint":
+            require(self.max_cycles % round(periods) == 0, "max_cycles",
+                    f"must be a multiple of the {round(periods)} control periods a waypoint step spans")
         require(self.speed_setpoint_max > 0, "speed_setpoint_max", "must be > 0 m/s")
         require(self.yaw_rate_setpoint_max > 0, "yaw_rate_setpoint_max", "must be > 0 rad/s")
         require(self.tracking_gain > 0, "tracking_gain", "must be > 0 1/s")
         require(self.reward in ("team", "improvement", "local"), "reward", "must be 'team', 'improvement' or 'local'")
         require(math.isfinite(self.boundary_penalty) and self.boundary_penalty >= 0, "boundary_penalty", "must be ≥ 0")
+        require(self.boundary_penalty_shape in ("linear", "saturating"), "boundary_penalty_shape",
+                "must be 'linear' or 'saturating'")
         require(set(self.observation_extras) <= set(OBSERVATION_EXTRAS), "observation_extras", f"must be a subset of {OBSERVATION_EXTRAS}")
         require(self.on_numerical_failure in ("raise", "truncate"), "on_numerical_failure", "must be 'raise' or 'truncate'")
         require(isinstance(self.current, CurrentField), "current", "must be a CurrentField")
@@ -132,6 +184,11 @@ class ScenarioConfig:
                 )
             if not self.current.is_uniform:
                 raise ValueError(f"scenario {self.name!r}: the warped metric needs a spatially uniform current")
+
+    @property
+    def hold_periods(self) -> int:
+        """Control periods one step spans: ``waypoint.hold / control_period`` in waypoint mode, else 1."""
+        return round(self.waypoint.hold / self.control_period) if self.action_mode == "waypoint" else 1
 
     @property
     def episode_duration(self) -> float:
@@ -206,6 +263,14 @@ def _gauss_markov() -> ScenarioConfig:
     )
 
 
+def _strong_current() -> ScenarioConfig:
+    """The default with a tide of half the metric speed: (0.3, 0.1) m/s + 0.2 m/s turning once per 900 s."""
+    return dataclasses.replace(
+        _default(), name="strong_current",
+        current=RotaryTidalCurrent(mean=(0.3, 0.1), amplitude=0.2, period=900.0, phase=0.0),
+    )
+
+
 def _zuo2016() -> ScenarioConfig:
     return ScenarioConfig(
         name="zuo2016",
@@ -231,6 +296,7 @@ SCENARIOS = {
     "still_water": _still_water,
     "zuo2016": _zuo2016,
     "gauss_markov": _gauss_markov,
+    "strong_current": _strong_current,
 }
 
 

@@ -129,7 +129,7 @@ def test_bad_input_is_refused():
 def test_numerical_failure_truncates_only_that_copy():
     env = BatchedFlowCoverageEnv(3, scenario="default", grid_cells=16, on_numerical_failure="truncate")
     env.reset(seed=1)
-    env._coefficients[1, :, 2] = 1e-9  # copy 1: a yaw inertia no physics step can integrate
+    env.simulation.coefficients[1, :, 2] = 1e-9  # copy 1: a yaw inertia no physics step can integrate
     obs, rewards, _, truncated, infos = env.step(np.ones((3, 8, 2)))
     assert infos["numerical_failure"].tolist() == [False, True, False]
     assert truncated[1].all() and not truncated[0].any() and not truncated[2].any()

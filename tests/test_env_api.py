@@ -59,7 +59,10 @@ def test_spaces_and_layout():
     n = env.config.n_vessels
     assert env.observation_space("asv_0").shape == (11 + 2 * (n - 1),)
     assert env.observation_layout.size == env.observation_space("asv_0").shape[0]
-    assert env.state().shape == env.state_space.shape == (8 * n + 3,)
+    m = env.config.density.n_kernels
+    assert env.state().shape == env.state_space.shape == (8 * n + 3 * m + 3,)
+    assert np.all(np.isfinite(env.state_space.low)) and np.all(np.isfinite(env.state_space.high))
+    assert env.state_space.contains(env.state())
     assert all(o.dtype == np.float32 for o in obs.values())
     decoded = env.observation_layout.unpack(obs["asv_3"], env.observation_scales)
     eta, nu = env.vessel_states

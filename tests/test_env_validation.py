@@ -115,7 +115,7 @@ def test_scenarios_validate_on_their_own():
 
 
 def _blow_up(env):
-    env._coefficients[:, 2] = 1e-9  # a yaw inertia no physics step can integrate
+    env.simulation.coefficients[0, :, 2] = 1e-9  # a yaw inertia no physics step can integrate
     return {a: np.array([1.0, 1.0]) for a in env.agents}
 
 

@@ -125,12 +125,13 @@ def test_kernel_status_is_clean_on_an_episode_and_panels_pass_their_check():
     env = parallel_env(scenario="default")
     env.reset(seed=3)
     rng = np.random.default_rng(3)
-    fast = env._model.fast_partition
+    simulation = env.simulation
+    fast = simulation.model.fast_partition
     for _ in range(60):
         env.step({a: rng.uniform(-1, 1, 2) for a in env.agents})
-        tables = fast.tables(env._current_state[None], np.array([env.time]))
+        tables = fast.tables(simulation.current_state, simulation.time)
         assert tables.panel_ok.all()
-        _, status = fast._run(env._eta_b[..., :2], env._density_b, tables, False)
+        _, status = fast._run(simulation.eta[..., :2], simulation.density, tables, False)
         assert status[0] == kernels.STATUS_OK
 
 
@@ -138,8 +139,8 @@ def test_kernel_status_is_clean_on_an_episode_and_panels_pass_their_check():
 def test_compiled_and_numpy_pipelines_agree_over_an_episode(scenario):
     overrides = dict(grid_cells=24, max_cycles=40, parameter_spread=0.1)
     envs = [parallel_env(scenario=scenario, **overrides) for _ in range(2)]
-    envs[1]._model = StepModel(envs[1].config, use_kernels=False)
-    assert envs[0]._model.use_kernels and not envs[1]._model.use_kernels
+    envs[1].simulation.model = StepModel(envs[1].config, use_kernels=False)
+    assert envs[0].simulation.model.use_kernels and not envs[1].simulation.model.use_kernels
     first = [env.reset(seed=21)[0] for env in envs]
     for agent in first[0]:
         np.testing.assert_array_equal(first[0][agent], first[1][agent])

@@ -1,0 +1,260 @@
+"""The state of B copies of a scenario and the one function that advances them: the step, written once.
+
+:class:`Simulation` owns every array of the state (vessels, coefficients, density, current, clocks,
+effort, the partition and the previous cost) with a leading batch axis, and :meth:`Simulation.step`
+advances all copies by one env step: the action, already validated (B, n, 2) in [−1, 1], is applied for
+one control period, or in waypoint mode turned into waypoints that line-of-sight guidance tracks for
+``config.hold_periods`` control periods; then the current's state, the clock, the partition, the cost
+and the rewards follow (:mod:`flowcov_env.core`). A numerical blow-up either raises
+:class:`SimulationError` with the state untouched, or freezes the copies that failed at their last
+good state and reports them, by ``on_numerical_failure``.
+
+:class:`flowcov_env.env.FlowCoverageEnv` is a B = 1 view of a simulation (dicts of agents) and
+:class:`flowcov_env.batched.BatchedFlowCoverageEnv` a B-copy one (arrays, automatic resets); neither
+keeps any state of its own beyond what its API adds (tracks, the render window).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from flowcov_env import core
+from flowcov_env.core import StepModel
+from flowcov_env.observation import ObservationScales
+from flowcov_env.partition import CellStatistics
+
+FloatArray = NDArray[np.float64]
+
+__all__ = ["Simulation", "SimulationError", "StepOutcome", "validate_action_array"]
+
+
+class SimulationError(FloatingPointError):
+    """The simulated state became non-finite or diverged; the env's state is left as it was before the step."""
+
+
+def validate_action_array(actions: object, shape: tuple[int, int, int], agents: Sequence[str]) -> FloatArray:
+    """``actions`` as a float64 array of ``shape`` (B, n, 2) clipped to [−1, 1]; refuses with ``ValueError``
+    a wrong shape or type, complex values, NaN or inf (naming the copy and the agent)."""
+    array = np.asarray(actions)
+    if array.dtype.kind not in "biuf":
+        raise ValueError(f"actions must be real numbers, got dtype {array.dtype}")
+    action = array.astype(np.float64)
+    if action.shape != shape:
+        raise ValueError(f"actions must have shape (num_envs, n_agents, 2) = {shape}, got {action.shape}")
+    finite = np.isfinite(action).all(axis=-1)
+    if not finite.all():
+        b, i = np.argwhere(~finite)[0]
+        raise ValueError(f"action of copy {b} agent {agents[i]!r} contains NaN or inf: {action[b, i].tolist()}")
+    return np.clip(action, -1.0, 1.0, out=action)
+
+
+@dataclass(frozen=True)
+class StepOutcome:
+    """What one :meth:`Simulation.step` did to each copy.
+
+    Attributes:
+        rewards: (B, n) the step's rewards (0 for a copy that failed).
+        failed: (B,) the copies whose state diverged (kept at their last good state).
+        ended: (B,) the copies whose episode ended: failed, or at ``max_cycles``.
+        message: what diverged, where and when ("" when nothing did).
+    """
+
+    rewards: FloatArray
+    failed: NDArray[np.bool_]
+    ended: NDArray[np.bool_]
+    message: str
+
+
+class Simulation:
+    """B copies of one scenario, state in arrays with a leading batch axis (see the module docstring).
+
+    Args:
+        model: the scenario's :class:`~flowcov_env.core.StepModel`.
+        num_copies: B ≥ 1.
+        agents: the agents' names, for messages.
+        parallel: spread the copies over the cores in the kernels.
+    """
+
+    def __init__(self, model: StepModel, num_copies: int, agents: Sequence[str], parallel: bool = False) -> None:
+        self.model = model
+        self.config = model.config
+        self.num_copies = int(num_copies)
+        self.agents = list(agents)
+        self.parallel = bool(parallel)
+        self.rngs = [np.random.default_rng() for _ in range(self.num_copies)]
+        B, n, C = self.num_copies, self.config.n_vessels, model.grid.n_cells
+        m, k = self.config.density.n_kernels, self.config.current.state_size
+        self.eta = np.empty((B, n, 3))
+        self.nu = np.zeros((B, n, 3))
+        self.coefficients = np.empty((B, n, 6))
+        self.centres = np.empty((B, m, 2))
+        self.weights = np.empty((B, m))
+        self.density = np.empty((B, C))
+        self.current_state = np.empty((B, k))
+        self.cost_reference = np.empty(B)
+        self.density_peak = np.empty(B)
+        self.time = np.zeros(B)
+        self.cycle = np.zeros(B, dtype=np.int64)
+        self.last_tau = np.zeros((B, n, 2))
+        self.effort = np.zeros((B, n))
+        self.targets = np.zeros((B, n, 2))
+        self.stats: CellStatistics | None = None
+        self.previous_cost = np.zeros(B)
+        self.scales: ObservationScales | None = None
+
+    # ------------------------------------------------------------------ episodes
+    def reset(self, seeds: Sequence[int | None]) -> None:
+        """Start every copy's episode; copy b's generator is re-seeded with ``seeds[b]`` unless it is None."""
+        for b, seed in enumerate(seeds):
+            if seed is not None:
+                self.rngs[b] = np.random.default_rng(seed)
+        self.model.prefetch()
+        copies = np.arange(self.num_copies)
+        self._draw(copies)
+        self.scales = core.observation_scales(self.model, self.density_peak)
+        self.stats = self.partition()
+        self.previous_cost = self.stats.total_cost.copy()
+
+    def restart(self, copies: NDArray[np.int64]) -> CellStatistics:
+        """Start a new episode in ``copies`` (their generators continue); returns their partition. The
+        statistics of the other copies are kept; the step's own are replaced by copy, not in place."""
+        self._draw(copies)
+        stats = core.partition(self.model, self.eta[copies, :, :2], self.density[copies], self.current_state[copies],
+                               self.time[copies], parallel=self.parallel)
+        fields = ("labels", "masses", "centroids", "cell_costs", "unreachable_mass")
+        merged = {name: getattr(self.stats, name).copy() for name in fields}
+        for name in fields:
+            merged[name][copies] = getattr(stats, name)
+        self.stats = CellStatistics(**merged)
+        self.previous_cost = self.previous_cost.copy()
+        self.previous_cost[copies] = stats.total_cost
+        return stats
+
+    def _draw(self, copies: NDArray[np.int64]) -> None:
+        """Draw the starting state of ``copies`` from their generators (the density grids in one pass)."""
+        starts = core.draw_episodes(self.model, [self.rngs[int(b)] for b in copies])
+        if not starts:
+            return
+        self.eta[copies] = np.stack([s.eta for s in starts])
+        self.nu[copies] = 0.0
+        self.coefficients[copies] = np.stack([s.coefficients for s in starts])
+        self.centres[copies] = np.stack([s.kernel_centres for s in starts])
+        self.weights[copies] = np.stack([s.kernel_weights for s in starts])
+        self.density[copies] = np.stack([s.density_grid for s in starts])
+        self.current_state[copies] = np.stack([s.current_state for s in starts])
+        self.cost_reference[copies] = [s.cost_reference for s in starts]
+        self.density_peak[copies] = [s.density_peak for s in starts]
+        self.time[copies] = 0.0
+        self.cycle[copies] = 0
+        self.last_tau[copies] = 0.0
+        self.effort[copies] = 0.0
+        self.targets[copies] = self.eta[copies, :, :2]
+
+    # ------------------------------------------------------------------ the step
+    def step(self, action: FloatArray) -> StepOutcome:
+        """Advance every copy by one env step; ``action`` (B, n, 2) already validated and clipped.
+
+        Raises:
+            SimulationError: a vessel's state diverged and ``on_numerical_failure="raise"``; nothing changed.
+        """
+        model, config = self.model, self.config
+        waypoint = config.action_mode == "waypoint"
+        eta, nu, current_state, time, cycle = self.eta, self.nu, self.current_state, self.time, self.cycle
+        effort, tau_mean = self.effort, self.last_tau
+        targets = core.waypoint_targets(model, eta[..., :2], action) if waypoint else self.targets
+        failed = np.zeros(self.num_copies, dtype=bool)
+        message = ""
+        for _ in range(config.hold_periods):
+            setpoint = action
+            if waypoint:
+                current = core.current_at_vessels(model, current_state, eta[..., :2], time)
+                setpoint = core.waypoint_setpoints(model, eta, targets, current)
+            eta_next, nu_next, tau_next, bad = core.integrate(model, eta, nu, self.coefficients, setpoint,
+                                                              current_state, time, parallel=self.parallel)
+            now_failed = bad.any(axis=-1) & ~failed
+            if now_failed.any():
+                b = int(np.flatnonzero(now_failed)[0])
+                message = self._divergence_message(b, time[b], cycle[b], eta_next[b], nu_next[b], bad[b])
+                if config.on_numerical_failure == "raise":
+                    raise SimulationError(message)
+                failed = failed | now_failed
+            if failed.any():  # a failed copy keeps its last good state for the rest of the step
+                keep = failed[:, None, None]
+                eta_next = np.where(keep, eta, eta_next)
+                nu_next = np.where(keep, nu, nu_next)
+                tau_next = np.where(keep, tau_mean, tau_next)
+            moving = ~failed
+            eta, nu, tau_mean = eta_next, nu_next, tau_next
+            effort = effort + (np.sum((tau_mean / model.action_scale) ** 2, axis=-1) * config.control_period) * moving[:, None]
+            current_state = self._advance_current(current_state, time, moving)
+            time = np.where(moving, time + config.control_period, time)
+            cycle = cycle + moving
+        self.eta, self.nu, self.last_tau, self.effort = eta, nu, tau_mean, effort
+        self.current_state, self.time, self.cycle, self.targets = current_state, time, cycle, targets
+        stats = self.partition()
+        cost = stats.total_cost
+        rewards = core.rewards(model, cost, self.previous_cost, stats.cell_costs, eta[..., :2], self.cost_reference)
+        rewards = np.where(failed[:, None], 0.0, rewards)
+        self.stats, self.previous_cost = stats, cost
+        ended = (self.cycle >= config.max_cycles) | failed
+        return StepOutcome(rewards=rewards, failed=failed, ended=ended, message=message)
+
+    def _advance_current(self, current_state: FloatArray, time: FloatArray, moving: NDArray[np.bool_]) -> FloatArray:
+        """The current's state one control period on, for the copies still ``moving``."""
+        if moving.all():
+            return core.advance_current(self.model, current_state, time, self.rngs)
+        state = current_state.copy()
+        index = np.flatnonzero(moving)
+        if state.shape[-1] and index.size:
+            state[index] = core.advance_current(self.model, state[index], time[index], [self.rngs[b] for b in index])
+        return state
+
+    def _divergence_message(self, b: int, t: float, cycle: int, eta: FloatArray, nu: FloatArray,
+                            bad: NDArray[np.bool_]) -> str:
+        which = [self.agents[i] for i in np.flatnonzero(bad)]
+        where = f" in copy {b}" if self.num_copies > 1 else ""
+        return (f"vessel state diverged{where} at t = {t:.6g} s (cycle {cycle}) for {which}: "
+                f"eta = {eta[bad].tolist()}, nu = {nu[bad].tolist()}; the env state was not changed")
+
+    # ------------------------------------------------------------------ derived quantities
+    def partition(self, positions: FloatArray | None = None) -> CellStatistics:
+        """The partition of every copy at ``positions`` (B, n, 2) m (the vessels' by default), now."""
+        positions = self.eta[..., :2] if positions is None else positions
+        return core.partition(self.model, positions, self.density, self.current_state, self.time,
+                              parallel=self.parallel)
+
+    def observe(self) -> NDArray[np.float32]:
+        """Observations (B, n, obs) float32 of the present state."""
+        return core.observe(self.model, self.scales, self.eta, self.nu, self.current_state, self.time, self.centres,
+                            self.weights, self.cycle, self.stats.centroids, self.parallel)
+
+    def observe_copies(self, copies: NDArray[np.int64], stats: CellStatistics) -> NDArray[np.float32]:
+        """Observations of ``copies`` only, with their partition ``stats``."""
+        return core.observe(self.model, core.observation_scales(self.model, self.density_peak[copies]),
+                            self.eta[copies], self.nu[copies], self.current_state[copies], self.time[copies],
+                            self.centres[copies], self.weights[copies], self.cycle[copies], stats.centroids,
+                            self.parallel)
+
+    def state(self) -> NDArray[np.float32]:
+        """Global state (B, size) (:class:`~flowcov_env.observation.StateLayout`)."""
+        return core.global_state(self.model, self.scales, self.eta, self.nu, self.current_state, self.time,
+                                 self.centres, self.weights, self.cycle)
+
+    def infos(self, failed: NDArray[np.bool_]) -> dict[str, FloatArray]:
+        """The step's information as arrays: costs (H and H/H_ref (B,), H_i, M_i (B, n)), positions,
+        centroids and waypoints (B, n, 2) m, and which copies failed."""
+        stats = self.stats
+        return {
+            "coverage_cost": stats.total_cost,
+            "normalized_cost": stats.total_cost / self.cost_reference,
+            "cell_cost": stats.cell_costs,
+            "cell_mass": stats.masses,
+            "position": self.eta[..., :2].copy(),
+            "centroid": stats.centroids,
+            "waypoint": self.targets.copy(),
+            "numerical_failure": failed,
+        }
