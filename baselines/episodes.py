@@ -23,7 +23,7 @@ from flowcov_env import FlowCoverageEnv, SimulationError
 
 FloatArray = NDArray[np.float64]
 
-__all__ = ["POLICY_FACTORIES", "EpisodeRecord", "run_episode", "make_env", "single_blas_thread"]
+__all__ = ["POLICY_FACTORIES", "PolicySource", "EpisodeRecord", "run_episode", "make_env", "single_blas_thread"]
 
 #: Policy name → factory(env). The order is the table's.
 POLICY_FACTORIES: dict[str, Callable[[FlowCoverageEnv], Policy]] = {
@@ -85,13 +85,24 @@ def _estimated_masses(policy: Any, env: FlowCoverageEnv, labels: NDArray[np.int6
     return np.sum(np.where(own, density, 0.0), axis=-1) * env.grid.cell_area
 
 
-def run_episode(scenario: str, overrides: dict[str, Any], policy_name: str, seed: int, full: bool = False,
-                frame_every: int = 0) -> EpisodeRecord:
+#: What an episode runs: a baseline's name (:data:`POLICY_FACTORIES`), or a factory ``env → policy``.
+PolicySource = str | Callable[[FlowCoverageEnv], Policy]
+
+
+def run_episode(scenario: str, overrides: dict[str, Any], policy_name: PolicySource, seed: int, full: bool = False,
+                frame_every: int = 0, label: str | None = None) -> EpisodeRecord:
     """One seeded episode; ``full`` also keeps the per-step detail for the figures (and snapshots every
-    ``frame_every`` decisions for the animation)."""
+    ``frame_every`` steps for the animation).
+
+    ``policy_name`` is a baseline's name or a factory that makes the policy for the episode's env (any
+    :class:`~baselines.policy.Policy`; :func:`baselines.scoring.as_policy` turns a plain callable into one);
+    ``label`` names it in the record (default: the baseline's name, or the policy's ``name``).
+    """
     started = time.perf_counter()
     env = make_env(scenario, overrides)
-    policy = POLICY_FACTORIES[policy_name](env)
+    factory = POLICY_FACTORIES[policy_name] if isinstance(policy_name, str) else policy_name
+    policy = factory(env)
+    policy_name = label or (policy_name if isinstance(policy_name, str) else getattr(policy, "name", "policy"))
     observations, _ = env.reset(seed=seed)
     policy.reset(seed)
     n = env.config.n_vessels

@@ -33,18 +33,33 @@ Definitions (all per episode, then over seeds):
 * cell-mass error: |M̂_i − M_i| / M_i with M̂_i = ∫_{W_i} φ̂_i over the vessel's true cell W_i.
 
 Scenario overrides for the evaluation runs (:data:`EVALUATION_OVERRIDES`) are printed in the table.
+
+**Scoring any policy.** :func:`score_policies` (Python) and ``--policy NAME=MODULE:ATTRIBUTE`` (CLI) run
+other policies beside the baselines on the same seeds and write the same table and figures: a
+:class:`~baselines.policy.Policy`, a plain callable from the observation dict to the action dict, or a
+batched callable (:class:`~baselines.policy.ArrayPolicy`), with the action interface it needs::
+
+    from baselines.evaluate import score_policies
+    score_policies({"mine": lambda obs: {a: np.zeros(2) for a in obs}}, scenario="still_water", seeds=range(100, 108),
+                   out="outputs/mine")
+    python -m baselines.evaluate --scenario still_water --policies drift,adaptive --policy mine=my_module:make_policy
 """
 
 from __future__ import annotations
 
 import argparse
 import csv
+import hashlib
+import importlib
 import json
 import math
 import os
+import pickle
 import sys
 import time
+from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -53,7 +68,11 @@ from numpy.typing import NDArray
 
 FloatArray = NDArray[np.float64]
 
-__all__ = ["EVALUATION_OVERRIDES", "TABLE_COLUMNS", "main", "evaluate", "summarise"]
+__all__ = ["EVALUATION_OVERRIDES", "TABLE_COLUMNS", "SCORE_BASELINES", "Contender", "References", "main", "evaluate",
+           "score_policies", "Evaluation", "collect_records", "solve_references", "score_records", "summarise"]
+
+#: Baselines run beside scored policies by default.
+SCORE_BASELINES = ("adaptive", "adaptive_descent", "lloyd_estimate", "lloyd_clairvoyant", "drift", "random")
 
 #: Scenario keys the evaluation changes, and why (:data:`OVERRIDE_REASONS`, shown in the table).
 EVALUATION_OVERRIDES: dict[str, dict[str, Any]] = {
@@ -189,53 +208,134 @@ def _solve(args: tuple) -> Any:
     return solve_reference(*args)
 
 
-def evaluate(scenario: str, seeds: list[int], out: Path, policies: list[str], overrides: dict[str, Any],
-             workers: int, reference_samples: int, restarts: int, iterations: int, frame_every: int,
-             animation: bool = True, progress: bool = True) -> list[dict[str, Any]]:
-    """Run everything and write the outputs; returns the table rows."""
+@dataclass(frozen=True)
+class Contender:
+    """A policy scored beside the baselines (it runs in this process: it need not be picklable).
+
+    Attributes:
+        name: its row in the table.
+        factory: makes the policy for an episode's env (``env → Policy``).
+        env_overrides: the action and observation interface it needs on top of the scenario's.
+        group: rows of one group (e.g. the training seeds of a recipe) are also pooled into one row.
+    """
+
+    name: str
+    factory: Callable[[Any], Any]
+    env_overrides: dict[str, Any] = field(default_factory=dict)
+    group: str | None = None
+
+
+@dataclass
+class References:
+    """H_CVT(t) of each seed at sample times, and H* at the end: what every episode is divided by."""
+
+    times: dict[int, FloatArray]
+    costs: dict[int, FloatArray]
+    refined: dict[int, float]
+    final: dict[int, Any]  # the reference solved at each seed's last sample time
+    solved: dict[str, Any]
+
+    def of(self, seed: int) -> tuple[FloatArray, FloatArray, float]:
+        return self.times[seed], self.costs[seed], self.refined[seed]
+
+
+def collect_records(scenario: str, overrides: dict[str, Any], baselines: Sequence[str], seeds: Sequence[int],
+                    contenders: Sequence[Contender] = (), workers: int = 2, frame_every: int = 0,
+                    progress: bool = True, cache: Path | None = None) -> list[Any]:
+    """Every policy's :class:`~baselines.episodes.EpisodeRecord` on every seed: the baselines in ``workers``
+    processes (kept in and reused from ``cache`` when given), the contenders here with their interface.
+    The first seed's episodes keep the detail the figures need."""
+    from tqdm import tqdm
+
+    from baselines.episodes import run_episode, single_blas_thread
+
+    single_blas_thread()
+    figure_seed = seeds[0]
+    jobs = [(scenario, overrides, policy, seed, seed == figure_seed, frame_every if policy == "adaptive" else 0)
+            for seed in seeds for policy in baselines]
+    records: list[Any] = []
+    todo = []
+    for job in jobs:
+        cached = _cached(cache, job)
+        if cached is not None:
+            records.append(cached)
+        else:
+            todo.append(job)
+    bar = tqdm(total=len(jobs) + len(seeds) * len(contenders), desc=f"{scenario}: episodes", disable=not progress,
+               unit="ep", initial=len(records))
+    if todo:
+        with ProcessPoolExecutor(max_workers=workers, initializer=single_blas_thread) as pool:
+            futures = {pool.submit(_run, job): job for job in todo}
+            for future in as_completed(futures):
+                record = future.result()
+                _store(cache, futures[future], record)
+                records.append(record)
+                bar.update()
+    for seed in seeds:
+        for contender in contenders:
+            records.append(run_episode(scenario, {**overrides, **contender.env_overrides}, contender.factory, seed,
+                                       seed == figure_seed, label=contender.name))
+            bar.update()
+    bar.close()
+    order = list(baselines) + [c.name for c in contenders]
+    records.sort(key=lambda r: (r.seed, order.index(r.policy)))
+    return records
+
+
+def _cache_path(cache: Path | None, job: tuple) -> Path | None:
+    if cache is None:
+        return None
+    key = hashlib.sha1(json.dumps(list(job), sort_keys=True, default=str).encode()).hexdigest()[:16]
+    return Path(cache) / f"{job[0]}_{job[2]}_seed{job[3]}_{key}.pkl"
+
+
+def _cached(cache: Path | None, job: tuple) -> Any:
+    path = _cache_path(cache, job)
+    if path is None or not path.exists():
+        return None
+    with open(path, "rb") as stream:
+        return pickle.load(stream)
+
+
+def _store(cache: Path | None, job: tuple, record: Any) -> None:
+    path = _cache_path(cache, job)
+    if path is None:
+        return
+    path.parent.mkdir(parents=True, exist_ok=True)
+    temporary = path.with_suffix(".partial")
+    with open(temporary, "wb") as stream:
+        pickle.dump(record, stream)
+    os.replace(temporary, path)
+
+
+def solve_references(records: Sequence[Any], scenario: str, overrides: dict[str, Any], samples: int, restarts: int,
+                     iterations: int, workers: int = 2, progress: bool = True) -> References:
+    """H_CVT(t) per seed at ``samples`` times of its episode (shared between seeds where identical), warm-started
+    from the final positions of the seed's clairvoyant Lloyd and adaptive episodes, and H* at the end."""
     from tqdm import tqdm
 
     from baselines.episodes import make_env, single_blas_thread
     from baselines.references import reference_task
 
-    single_blas_thread()
-    out.mkdir(parents=True, exist_ok=True)
-    figure_seed = seeds[0]
-    jobs = [(scenario, overrides, policy, seed, seed == figure_seed, frame_every if policy == "adaptive" else 0)
-            for seed in seeds for policy in policies]
-    records: list[Any] = []
-    started = time.perf_counter()
-    bar = tqdm(total=len(jobs), desc=f"{scenario}: episodes", disable=not progress, unit="ep")
-    with ProcessPoolExecutor(max_workers=workers, initializer=single_blas_thread) as pool:
-        futures = [pool.submit(_run, job) for job in jobs]
-        for future in as_completed(futures):
-            records.append(future.result())
-            bar.update()
-    bar.close()
-    records.sort(key=lambda r: (r.seed, policies.index(r.policy)))
-
-    # references: per seed, at sample times of that seed's episode (shared across seeds when identical)
     env = make_env(scenario, overrides)
     config, grid = env.config, env.grid
     tasks: dict[str, Any] = {}
     sample_keys: dict[int, list[tuple[float, str]]] = {}
     warm: dict[str, list[FloatArray]] = {}
-    for seed in seeds:
+    for seed in sorted({r.seed for r in records}):
         base = next(r for r in records if r.seed == seed)
-        count = max(2, reference_samples)
-        indices = np.unique(np.linspace(0, len(base.times) - 1, count).round().astype(int))
+        indices = np.unique(np.linspace(0, len(base.times) - 1, max(2, samples)).round().astype(int))
         keys = []
         for index in indices:
             task = reference_task(config, grid, base.density_grid, base.current[index], float(base.times[index]))
             tasks.setdefault(task.key, task)
             keys.append((float(base.times[index]), task.key))
         sample_keys[seed] = keys
-        final_key = keys[-1][1]
         for r in records:
             if r.seed == seed and r.policy in ("lloyd_clairvoyant", "adaptive") and not r.failed:
-                warm.setdefault(final_key, []).append(r.final_positions)
-    bar = tqdm(total=len(tasks), desc=f"{scenario}: H_CVT references", disable=not progress, unit="ref")
+                warm.setdefault(keys[-1][1], []).append(r.final_positions)
     solved: dict[str, Any] = {}
+    bar = tqdm(total=len(tasks), desc=f"{scenario}: H_CVT references", disable=not progress, unit="ref")
     with ProcessPoolExecutor(max_workers=workers, initializer=single_blas_thread) as pool:
         futures = {}
         for key, task in tasks.items():
@@ -245,57 +345,144 @@ def evaluate(scenario: str, seeds: list[int], out: Path, policies: list[str], ov
             solved[futures[future]] = future.result()
             bar.update()
     bar.close()
+    return References(
+        times={seed: np.array([t for t, _ in keys]) for seed, keys in sample_keys.items()},
+        costs={seed: np.array([solved[k].cost for _, k in keys]) for seed, keys in sample_keys.items()},
+        refined={seed: solved[keys[-1][1]].refined_cost for seed, keys in sample_keys.items()},
+        final={seed: solved[keys[-1][1]] for seed, keys in sample_keys.items()},
+        solved=solved,
+    )
 
-    metrics: dict[str, list[dict[str, float]]] = {p: [] for p in policies}
+
+def score_records(records: Sequence[Any], references: References, groups: dict[str, str] | None = None
+                  ) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
+    """Table rows (one per policy, then one pooled row per group of several policies) and episode rows."""
+    groups = groups or {}
+    metrics: dict[str, list[dict[str, float]]] = {}
     information: dict[str, str] = {}
-    failures: dict[str, int] = {p: 0 for p in policies}
+    failures: dict[str, int] = {}
     episode_rows = []
+    members = {g: [p for p, h in groups.items() if h == g] for g in set(groups.values())}
     for r in records:
-        times = np.array([t for t, _ in sample_keys[r.seed]])
-        costs = np.array([solved[k].cost for _, k in sample_keys[r.seed]])
-        refined = solved[sample_keys[r.seed][-1][1]].refined_cost
-        m = episode_metrics(r, times, costs, refined)
-        metrics[r.policy].append(m)
-        information[r.policy] = r.information
-        failures[r.policy] += int(r.failed)
+        m = episode_metrics(r, *references.of(r.seed))
+        names = [r.policy]
+        if r.policy in groups and len(members[groups[r.policy]]) > 1:
+            names.append(f"{groups[r.policy]}, all {len(members[groups[r.policy]])} runs")
+        for name in names:
+            metrics.setdefault(name, []).append(m)
+            information[name] = r.information
+            failures[name] = failures.get(name, 0) + int(r.failed)
         episode_rows.append({"policy": r.policy, "seed": r.seed, **m, "failed": r.failed, "failure": r.failure,
                              "wall_time_s": r.wall_time,
-                             "theta_hat_max_abs": float(np.nanmax(np.abs(r.theta_hat))) if r.theta_hat is not None else math.nan})
-    rows = summarise(metrics, information, failures)
+                             "theta_hat_max_abs": float(np.nanmax(np.abs(r.theta_hat))) if r.theta_hat is not None
+                             else math.nan})
+    return summarise(metrics, information, failures), episode_rows
+
+
+def write_outputs(rows: list[dict[str, Any]], episode_rows: list[dict[str, Any]], records: Sequence[Any],
+                  references: References, out: Path, header: str, animation: bool = True) -> None:
+    """``results.md``/``results.csv``, ``episodes.csv``, ``references.json`` and the first seed's figures."""
+    from baselines import figures
+
+    write_tables(rows, out, header)
     with open(out / "episodes.csv", "w", newline="") as handle:
         writer = csv.DictWriter(handle, fieldnames=list(episode_rows[0]))
         writer.writeheader()
         writer.writerows(episode_rows)
-
-    final_ref = solved[sample_keys[figure_seed][-1][1]]
-    side = max(config.region[1] - config.region[0], config.region[3] - config.region[2])
-    km_unit = (side / 10.0) ** 3  # H of a region of side 10 "km" units, see MODEL §8
-    header_lines = [
-        f"# Baselines on `{scenario}`",
-        "",
-        f"{len(seeds)} seeds ({seeds[0]}–{seeds[-1]}), {config.max_cycles} decisions of {config.control_period:g} s "
-        f"({config.episode_duration:g} s), {config.physics_substeps} RK4 substeps, metric `{config.metric.kind}`"
-        f" (U = {config.metric.speed:g} m/s), grid {config.grid_cells}², n = {config.n_vessels}.",
-        f"Scenario overrides in these runs: `{json.dumps(overrides)}`"
-        + (f" ({OVERRIDE_REASONS[scenario]})." if scenario in OVERRIDE_REASONS and overrides else "."),
-        f"H_CVT at the end (seed {figure_seed}): {final_ref.cost:.6g} (= {final_ref.cost / km_unit:.3f} in units of "
-        f"(side/10)³·mass); H* (H descended from it): {final_ref.refined_cost:.6g} (H*/H_CVT = "
-        f"{final_ref.refined_cost / final_ref.cost:.4f}); {restarts} random restarts + warm starts, "
-        f"{len(sample_keys[figure_seed])} reference times.",
-        f"Intervals: 95 % Student t over seeds. Wall time: {time.perf_counter() - started:.0f} s on {workers} workers.",
-    ]
-    write_tables(rows, out, "\n".join(header_lines))
     (out / "references.json").write_text(json.dumps(
         {key: {"t": res.t, "H_CVT": res.cost, "H_star": res.refined_cost, "positions": res.positions.tolist()}
-         for key, res in solved.items()}, indent=1))
+         for key, res in references.solved.items()}, indent=1))
+    figure_seed = records[0].seed
+    times, costs, _ = references.of(figure_seed)
+    figures.write_all([r for r in records if r.seed == figure_seed], times, costs, out, animation=animation)
 
-    from baselines import figures
 
-    figure_records = [r for r in records if r.seed == figure_seed]
-    times = np.array([t for t, _ in sample_keys[figure_seed]])
-    costs = np.array([solved[k].cost for _, k in sample_keys[figure_seed]])
-    figures.write_all(figure_records, times, costs, out, animation=animation)
-    return rows
+def _header(title: str, scenario: str, seeds: Sequence[int], overrides: dict[str, Any], references: References,
+            restarts: int, seconds: float, workers: int) -> str:
+    from baselines.episodes import make_env
+
+    config = make_env(scenario, overrides).config
+    first = seeds[0]
+    final = references.final[first]
+    side = max(config.region[1] - config.region[0], config.region[3] - config.region[2])
+    km_unit = (side / 10.0) ** 3  # H of a region of side 10 "km" units, see the model notes
+    return "\n".join([
+        f"# {title} on `{scenario}`",
+        "",
+        f"{len(seeds)} seeds ({', '.join(map(str, seeds)) if len(seeds) <= 12 else f'{seeds[0]}–{seeds[-1]}'}), "
+        f"{config.max_cycles} control periods of {config.control_period:g} s ({config.episode_duration:g} s), "
+        f"{config.physics_substeps} RK4 substeps, metric `{config.metric.kind}` (U = {config.metric.speed:g} m/s), "
+        f"grid {config.grid_cells}², n = {config.n_vessels}.",
+        f"Scenario overrides in these runs: `{json.dumps(overrides)}`"
+        + (f" ({OVERRIDE_REASONS[scenario]})." if scenario in OVERRIDE_REASONS and overrides else "."),
+        f"H_CVT at the end (seed {first}): {final.cost:.6g} (= {final.cost / km_unit:.3f} in units of "
+        f"(side/10)³·mass); H* (H descended from it): {final.refined_cost:.6g} (H*/H_CVT = "
+        f"{final.refined_cost / final.cost:.4f}); {restarts} random restarts + warm starts, "
+        f"{len(references.times[first])} reference times.",
+        f"Intervals: 95 % Student t over seeds (pooled rows: over runs × seeds). Wall time: {seconds:.0f} s on "
+        f"{workers} workers.",
+    ])
+
+
+@dataclass
+class Evaluation:
+    """What :func:`evaluate` produced: the table rows, every episode's record and the references."""
+
+    rows: list[dict[str, Any]]
+    records: list[Any]
+    references: References
+
+
+def evaluate(scenario: str, seeds: list[int], out: Path, policies: list[str], overrides: dict[str, Any],
+             workers: int, reference_samples: int, restarts: int, iterations: int, frame_every: int,
+             animation: bool = True, progress: bool = True, contenders: Sequence[Contender] = (),
+             cache: Path | None = None, title: str = "Baselines", notes: str = "") -> Evaluation:
+    """Run every policy on every seed, score them against the references and write the outputs.
+
+    ``policies`` are baseline names; ``contenders`` any other policies (:func:`score_policies`); ``notes``
+    are added to the table's header."""
+    out.mkdir(parents=True, exist_ok=True)
+    started = time.perf_counter()
+    records = collect_records(scenario, overrides, policies, seeds, contenders, workers, frame_every, progress, cache)
+    references = solve_references(records, scenario, overrides, reference_samples, restarts, iterations, workers,
+                                  progress)
+    groups = {c.name: c.group for c in contenders if c.group}
+    rows, episode_rows = score_records(records, references, groups)
+    header = _header(title, scenario, seeds, overrides, references, restarts, time.perf_counter() - started, workers)
+    write_outputs(rows, episode_rows, records, references, out, header + (f"\n{notes}" if notes else ""), animation)
+    return Evaluation(rows, records, references)
+
+
+def score_policies(policies: Mapping[str, Any], scenario: str = "default", seeds: Sequence[int] = tuple(range(100, 108)),
+                   out: str | Path = "outputs/scores", baselines: Sequence[str] = SCORE_BASELINES,
+                   overrides: dict[str, Any] | None = None, env_overrides: Mapping[str, dict[str, Any]] | None = None,
+                   groups: Mapping[str, str] | None = None, workers: int = 2, reference_samples: int = 9,
+                   restarts: int = 16, iterations: int = 100, progress: bool = True, cache: str | Path | None = None
+                   ) -> Evaluation:
+    """Score any policies beside the baselines on the same seeds; writes the table and figures of
+    :func:`evaluate` into ``out`` and returns them (``.rows`` is the table).
+
+    Args:
+        policies: name → a :class:`~baselines.policy.Policy`, a plain callable from the observation dict to
+            the action dict, an :class:`~baselines.policy.ArrayPolicy`, or a factory ``env → one of these``
+            marked by :func:`~baselines.policy.policy_factory`.
+        scenario, seeds, overrides: the episodes (``overrides`` on top of :data:`EVALUATION_OVERRIDES`).
+        env_overrides: per policy, the interface it needs (``action_mode`` ...); a policy's own
+            ``env_overrides`` attribute is used when absent.
+        groups: name → group label; a group of several policies also gets one pooled row.
+        baselines: the baselines to run beside them (names of ``baselines.episodes.POLICY_FACTORIES``).
+    """
+    from baselines.policy import as_factory
+
+    overrides = {**EVALUATION_OVERRIDES.get(scenario, {}), **(overrides or {})}
+    env_overrides, groups = dict(env_overrides or {}), dict(groups or {})
+    contenders = []
+    for name, policy in policies.items():
+        interface = env_overrides.get(name, getattr(policy, "env_overrides", {}))
+        contenders.append(Contender(name, as_factory(policy, name), dict(interface), groups.get(name)))
+    return evaluate(scenario, list(seeds), Path(out), list(baselines), overrides, workers, reference_samples, restarts,
+                    iterations, frame_every=0, animation=False, progress=progress, contenders=contenders,
+                    cache=Path(cache) if cache else None, title="Policies beside the baselines")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -315,6 +502,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--frame-every", type=int, default=None, help="decisions between animation frames")
     parser.add_argument("--no-animation", action="store_true", help="skip the GIF")
     parser.add_argument("--quick", action="store_true", help="a few decisions, 2 seeds, tiny references (tests)")
+    parser.add_argument("--policy", action="append", default=[], metavar="NAME=MODULE:ATTRIBUTE",
+                        help="score another policy beside the baselines (repeatable): ATTRIBUTE is called with the "
+                             "episode's env and returns a Policy or a callable observations → actions; its "
+                             "env_overrides attribute, if any, sets the interface it needs")
+    parser.add_argument("--cache", type=Path, default=None, help="folder to keep and reuse the baselines' episodes")
     args = parser.parse_args(argv)
 
     from flowcov_env import SCENARIOS
@@ -338,8 +530,24 @@ def main(argv: list[str] | None = None) -> int:
     cycles = overrides.get("max_cycles") or SCENARIOS[args.scenario]().max_cycles
     frame_every = args.frame_every or max(1, cycles // 60)
     out = args.out or Path("outputs") / args.scenario
+    contenders = []
+    for spec in args.policy:
+        name, _, target = spec.partition("=")
+        module, _, attribute = target.partition(":")
+        if not (name and module and attribute):
+            parser.error(f"--policy must be NAME=MODULE:ATTRIBUTE, got {spec!r}")
+        try:
+            factory = getattr(importlib.import_module(module), attribute)
+        except (ImportError, AttributeError) as error:
+            parser.error(f"--policy {name}: cannot import {target!r}: {error}")
+        from baselines.policy import as_policy
+
+        contenders.append(Contender(name, lambda env, f=factory, n=name: as_policy(f(env), n),
+                                    dict(getattr(factory, "env_overrides", {}))))
     rows = evaluate(args.scenario, list(range(args.first_seed, args.first_seed + seeds)), out, policies, overrides,
-                    args.workers, samples, restarts, iterations, frame_every, animation=not args.no_animation)
+                    args.workers, samples, restarts, iterations, frame_every, animation=not args.no_animation,
+                    contenders=contenders, cache=args.cache,
+                    title="Policies beside the baselines" if contenders else "Baselines").rows
     print((out / "results.md").read_text())
     failed = sum(r["failures"] for r in rows if r["policy"] != "random")
     return 1 if failed else 0

@@ -162,7 +162,9 @@ def _fig7(record: Any, out: Path) -> Path:
     fig = _figure(7.0, 6.0)
     ax = fig.add_subplot(2, 1, 1)
     _vessel_lines(ax, record.times, full["target_distance"], "e_i (m)")
-    ax.set_yscale("symlog", linthresh=max(1e-3, float(np.nanmax(full["target_distance"])) * 1e-3))
+    known = np.asarray(full["target_distance"], dtype=np.float64)
+    known = known[np.isfinite(known)]  # a policy without a target (drift, a learned one) has none
+    ax.set_yscale("symlog", linthresh=max(1e-3, float(known.max()) * 1e-3 if known.size else 1e-3))
     ax.set_title("Fig. 7: distance to the target Ĉ_i and heading error β_i")
     ax = fig.add_subplot(2, 1, 2)
     _vessel_lines(ax, record.times, record.heading_error, "β_i (rad)")

@@ -1,16 +1,17 @@
 """The batched environment as a Stable-Baselines3 ``VecEnv``: one row per vessel per copy.
 
-Rows follow ``training/sb3_adaptor.py``: ``num_envs = n_copies × n_agents`` and
-``row = copy_index × n_agents + agent_index`` (agents in ``possible_agents`` order); observations are
-float32 ``(num_envs, obs_dim)``, actions ``(num_envs, 2)``. ``seed(s)`` seeds copy k with ``s + k`` at the
-next :meth:`reset` (then cleared; later resets continue each copy's generator), exactly like the adaptor
-over single envs, so both give the same trajectories for the same seed.
+One network shared by all vessels (parameter sharing) is trained by treating every vessel of every copy
+as one row: ``num_envs = n_copies × n_agents`` and ``row = copy_index × n_agents + agent_index`` (agents
+in ``possible_agents`` order); observations are float32 ``(num_envs, obs_dim)``, actions
+``(num_envs, 2)`` in the env's own action interface. ``seed(s)`` seeds copy k with ``s + k`` at the next
+:meth:`reset` (then cleared; later resets continue each copy's generator), so copy k replays the single
+env's ``reset(seed=s + k)``.
 
 Episode ends: every vessel of a copy ends at the same step; ``done = terminated or truncated`` per row,
 ``info["TimeLimit.truncated"] = truncated and not terminated``, and on a done row
 ``info["terminal_observation"]`` is that vessel's last observation of the finished episode (the returned
 row is already the first of the next one). Each row's info also carries ``coverage_cost`` (H of its copy,
-unnormalised); ``full_infos=True`` adds the single env's per-agent entries (``cell_cost``, ``cell_mass``,
+unnormalised) and ``normalized_cost`` (H/H_ref); ``full_infos=True`` adds the single env's per-agent entries (``cell_cost``, ``cell_mass``,
 ``position``, ``centroid``, ``numerical_failure``) at the price of building them for every row.
 
 Needs ``stable-baselines3`` (the ``train`` extra); the rest of ``flowcov_env`` does not.
@@ -83,8 +84,9 @@ class FlowCoverageVecEnv(VecEnv):
     def _row_infos(self, infos: dict[str, Any], done: np.ndarray, time_limit: np.ndarray | None,
                    final: np.ndarray | None) -> list[dict[str, Any]]:
         n = self.n_agents
-        costs = infos["coverage_cost"].tolist()
-        rows = [{"TimeLimit.truncated": False, "coverage_cost": costs[row // n]} for row in range(self.num_envs)]
+        costs, normalized = infos["coverage_cost"].tolist(), infos["normalized_cost"].tolist()
+        rows = [{"TimeLimit.truncated": False, "coverage_cost": costs[row // n], "normalized_cost": normalized[row // n]}
+                for row in range(self.num_envs)]
         if self.full_infos:
             cell_cost, cell_mass = infos["cell_cost"].tolist(), infos["cell_mass"].tolist()
             failed = infos["numerical_failure"].tolist()
@@ -99,6 +101,16 @@ class FlowCoverageVecEnv(VecEnv):
                 if final is not None:
                     info["terminal_observation"] = final[b, i].copy()
         return rows
+
+    def get_state(self) -> dict[str, Any]:
+        """The simulation's snapshot and the pending seed (:meth:`flowcov_env.simulation.Simulation.get_state`)."""
+        return {"simulation": self.env.simulation.get_state(), "seed": self._seed, "started": self.env._started}
+
+    def set_state(self, state: dict[str, Any]) -> None:
+        """Continue exactly from a :meth:`get_state` snapshot (the next step is the one that would have followed)."""
+        self.env.simulation.set_state(state["simulation"])
+        self._seed = state["seed"]
+        self.env._started = state["started"]
 
     def close(self) -> None:
         self.env.close()

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -219,6 +220,34 @@ class Simulation:
         where = f" in copy {b}" if self.num_copies > 1 else ""
         return (f"vessel state diverged{where} at t = {t:.6g} s (cycle {cycle}) for {which}: "
                 f"eta = {eta[bad].tolist()}, nu = {nu[bad].tolist()}; the env state was not changed")
+
+    # ------------------------------------------------------------------ snapshots
+    _STATE_FIELDS = ("eta", "nu", "coefficients", "centres", "weights", "density", "current_state", "cost_reference",
+                     "density_peak", "time", "cycle", "last_tau", "effort", "targets", "previous_cost")
+
+    def get_state(self) -> dict[str, Any]:
+        """Everything that determines the copies' future (arrays, partition, generators), as plain data: a
+        simulation given it by :meth:`set_state` continues bit for bit (a killed training run resumes)."""
+        return {
+            "arrays": {name: getattr(self, name).copy() for name in self._STATE_FIELDS},
+            "stats": None if self.stats is None else {name: np.array(value) for name, value in vars(self.stats).items()},
+            "rngs": [rng.bit_generator.state for rng in self.rngs],
+        }
+
+    def set_state(self, state: dict[str, Any]) -> None:
+        """Restore a :meth:`get_state` snapshot of a simulation of the same scenario and size."""
+        for name in self._STATE_FIELDS:
+            value = np.asarray(state["arrays"][name])
+            if value.shape != getattr(self, name).shape:
+                raise ValueError(f"snapshot field {name!r} has shape {value.shape}, this simulation "
+                                 f"{getattr(self, name).shape}")
+            setattr(self, name, value.copy())
+        if len(state["rngs"]) != self.num_copies:
+            raise ValueError(f"snapshot has {len(state['rngs'])} generators, this simulation {self.num_copies} copies")
+        for rng, rng_state in zip(self.rngs, state["rngs"]):
+            rng.bit_generator.state = rng_state
+        self.stats = None if state["stats"] is None else CellStatistics(**state["stats"])
+        self.scales = core.observation_scales(self.model, self.density_peak)
 
     # ------------------------------------------------------------------ derived quantities
     def partition(self, positions: FloatArray | None = None) -> CellStatistics:

@@ -1,7 +1,7 @@
-"""Train → resume → load → compare on a tiny problem, seeded determinism, and bootstrapping at truncation.
+"""Train → resume → load → compare on a tiny problem, seeded determinism, exact resume, and bootstrapping.
 
-Everything runs on a 16 × 16 grid with 20-decision episodes so the whole file takes well under a minute;
-training to a good policy is the recipe's job (README.md, "Training (recipe)"), not these tests'.
+Everything runs on a 16 × 16 grid with 20-second episodes of 5-second waypoint steps, so the whole file
+takes well under a minute; training to a good policy is the recipe's job (README, "Training"), not these tests'.
 """
 
 from __future__ import annotations
@@ -18,59 +18,63 @@ from stable_baselines3.common.utils import obs_as_tensor
 
 from flowcov_env import parallel_env
 from training import compare, train
-from training.envs import (WaypointConfig, WaypointGeometry, batched_available, linear_surge, make_vec_env, resolve_scenario,
-                           scenario_to_data, waypoint_guidance, waypoint_targets)
+from training.envs import make_vec_env, resolve_scenario, scenario_to_data
 from training.policies import SB3Policy
 
 pytestmark = pytest.mark.filterwarnings("ignore:rich is experimental")
 
-TINY_ENV = ["grid_cells=16", "max_cycles=20"]
-TINY_PARAMS = ["n_steps=64", "batch_size=128", "n_epochs=2", "eval_freq=512", "save_freq=512", "n_envs=1"]
+TINY_ENV = ["grid_cells=16", "max_cycles=20", "waypoint={hold: 5}"]
+TINY_PARAMS = ["n_steps=8", "batch_size=32", "n_epochs=2", "eval_freq=64", "save_freq=64", "n_envs=1", "n_eval_envs=1"]
+ROLLOUT = 8 * 8  # n_steps × 8 vessel rows
 
 
-def _train(tmp_path: Path, *extra: str, timesteps: int = 1024) -> Path:
-    return train.main(["--algo", "ppo", "--scenario", "still_water", "--seed", "3", "--timesteps", str(timesteps),
-                       "--log-folder", str(tmp_path), "--env-kwargs", *TINY_ENV, "--hyperparams", *TINY_PARAMS, *extra])
+def _train(tmp_path: Path, *extra: str, timesteps: int = 4 * ROLLOUT, seed: int = 3) -> Path:
+    return train.main(["--algo", "ppo", "--scenario", "still_water", "--seed", str(seed), "--timesteps", str(timesteps),
+                       "--log-folder", str(tmp_path), "--env-kwargs", *TINY_ENV, "--hyperparams", *TINY_PARAMS,
+                       "--no-progress-bar", *extra])
 
 
 def _weights(run_dir: Path, name: str = "model.zip") -> dict[str, torch.Tensor]:
     return PPO.load(str(run_dir / name), device="cpu").policy.state_dict()
 
 
+def _same_weights(a: dict[str, torch.Tensor], b: dict[str, torch.Tensor]) -> bool:
+    return a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+
+
 def test_smoke_train_resume_compare(tmp_path: Path) -> None:
-    run_dir = _train(tmp_path, timesteps=1024)
+    run_dir = _train(tmp_path)
     assert run_dir == tmp_path / "ppo" / "still_water_1"
     for name in ("model.zip", "best_model.zip", "evaluations.npz", "config.yml", "args.yml", "vecnormalize.pkl"):
         assert (run_dir / name).exists(), name
     assert any((run_dir / "tb").rglob("events.out.tfevents.*"))
     config = yaml.safe_load((run_dir / "config.yml").read_text())
-    assert config["env_config"]["grid_cells"] == 16 and config["env_config"]["action_mode"] == "velocity"
-    assert config["hyperparams"]["n_steps"] == 64 and config["n_timesteps"] == 1024
-    model_path, vecnormalize, _ = train.last_checkpoint(run_dir)
-    assert model_path.name == "rl_model_1024_steps.zip" and vecnormalize is not None
+    assert config["env_config"]["grid_cells"] == 16 and config["env_config"]["action_mode"] == "waypoint"
+    assert config["hyperparams"]["n_steps"] == 8 and config["n_timesteps"] == 4 * ROLLOUT
+    assert [p.name for p in train.checkpoints(run_dir)][0] == f"rl_model_{4 * ROLLOUT}_steps"
+    assert not list(run_dir.rglob(".*partial*"))  # no temporary file left behind
 
-    resumed = train.main(["--resume", str(run_dir), "--timesteps", "2048", "--no-progress-bar"])
+    resumed = train.main(["--resume", str(run_dir), "--timesteps", str(6 * ROLLOUT), "--no-progress-bar"])
     assert resumed == run_dir
-    assert PPO.load(str(run_dir / "model.zip"), device="cpu").num_timesteps == 2048
-    assert train.last_checkpoint(run_dir)[0].name == "rl_model_2048_steps.zip"
+    assert PPO.load(str(run_dir / "model.zip"), device="cpu").num_timesteps == 6 * ROLLOUT
     assert len(yaml.safe_load((run_dir / "config.yml").read_text())["training_sessions"]) == 2
-    assert _train(tmp_path, "--no-progress-bar", timesteps=512).name == "still_water_2"  # numbered folders
+    assert _train(tmp_path, timesteps=ROLLOUT).name == "still_water_2"  # numbered folders
 
     policy = SB3Policy.load(run_dir)
-    assert policy.waypoint == WaypointConfig.from_data(train.load_hyperparams("ppo", "still_water")["waypoint"])
-    assert policy.waypoint.hold == 10  # the still_water entry of ppo.yml
     env = policy.make_env("still_water", grid_cells=16, max_cycles=20)
+    assert env.config.action_mode == "waypoint" and env.config.waypoint.hold == 5.0
     observations, _ = env.reset(seed=0)
     actions = policy.act(observations)
     assert set(actions) == set(env.possible_agents)
     assert all(a.shape == (2,) and np.all(np.abs(a) <= 1) for a in actions.values())
-    assert policy.act(observations).keys() == actions.keys()
+    policy.check_env(env)
     with pytest.raises(ValueError, match="action_mode"):
         policy.check_env(parallel_env(scenario="still_water", grid_cells=16))
 
-    out = compare.main([str(run_dir), "--scenario", "still_water", "--seeds", "0", "1", "--env-kwargs", *TINY_ENV,
-                        "--baselines", "drift", "random", "--out", str(tmp_path / "cmp"), "--gif-every", "10",
-                        "--reference-samples", "2", "--restarts", "2", "--iterations", "10", "--no-progress"])
+    out = compare.main([str(run_dir), "--scenario", "still_water", "--seeds", "0", "1", "--env-kwargs", "grid_cells=16",
+                        "max_cycles=20", "--baselines", "drift", "random", "--out", str(tmp_path / "cmp"),
+                        "--gif-every", "2", "--reference-samples", "2", "--restarts", "2", "--iterations", "10",
+                        "--no-progress"])
     for name in ("results.md", "results.csv", "cost_ratio.png", "learning_curves.png", "still_water_1.gif", "compare.yml"):
         assert (out / name).exists(), name
     table = (out / "results.md").read_text()
@@ -79,16 +83,57 @@ def test_smoke_train_resume_compare(tmp_path: Path) -> None:
 
 
 def test_seeded_runs_are_identical(tmp_path: Path) -> None:
-    first = _train(tmp_path / "a", "--no-progress-bar")
-    second = _train(tmp_path / "b", "--no-progress-bar")
-    a, b = _weights(first), _weights(second)
-    assert a.keys() == b.keys()
-    assert all(torch.equal(a[k], b[k]) for k in a)
-    other = train.main(["--algo", "ppo", "--scenario", "still_water", "--seed", "4", "--timesteps", "1024",
-                        "--log-folder", str(tmp_path / "c"), "--env-kwargs", *TINY_ENV, "--hyperparams", *TINY_PARAMS,
-                        "--no-progress-bar"])
-    c = _weights(other)
-    assert not all(torch.equal(a[k], c[k]) for k in a)
+    first = _train(tmp_path / "a")
+    second = _train(tmp_path / "b")
+    assert _same_weights(_weights(first), _weights(second))
+    other = _train(tmp_path / "c", seed=4)
+    assert not _same_weights(_weights(first), _weights(other))
+
+
+def test_a_resumed_run_is_the_run_it_would_have_been(tmp_path: Path) -> None:
+    straight = _train(tmp_path / "straight", timesteps=6 * ROLLOUT)
+    split = _train(tmp_path / "split", timesteps=3 * ROLLOUT)
+    train.main(["--resume", str(split), "--timesteps", str(6 * ROLLOUT), "--no-progress-bar"])
+    assert _same_weights(_weights(straight), _weights(split))
+    assert _same_weights(_weights(straight, "best_model.zip"), _weights(split, "best_model.zip"))
+    a, b = np.load(straight / "evaluations.npz"), np.load(split / "evaluations.npz")
+    assert a["timesteps"].tolist() == b["timesteps"].tolist() == [64, 128, 192, 256, 320, 384]  # appended, none twice
+    np.testing.assert_array_equal(a["results"], b["results"])
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    def steps(run_dir: Path) -> list[int]:
+        (folder,) = (run_dir / "tb").iterdir()
+        accumulator = EventAccumulator(str(folder))
+        accumulator.Reload()
+        return [e.step for e in accumulator.Scalars("eval/mean_reward")]
+
+    assert steps(straight) == steps(split)  # TensorBoard: no point written twice
+
+
+def test_resume_falls_back_past_a_truncated_checkpoint(tmp_path: Path) -> None:
+    run_dir = _train(tmp_path, timesteps=2 * ROLLOUT)
+    newest = train.checkpoints(run_dir)[0]
+    (newest / "model.zip").write_bytes((newest / "model.zip").read_bytes()[:100])  # a kill mid-write, unguarded
+    with pytest.warns(UserWarning, match="does not load"):
+        train.main(["--resume", str(run_dir), "--timesteps", str(3 * ROLLOUT), "--no-progress-bar"])
+    assert PPO.load(str(run_dir / "model.zip"), device="cpu").num_timesteps == 3 * ROLLOUT
+
+
+def test_bad_settings_are_refused_before_any_folder_is_made(tmp_path: Path) -> None:
+    with pytest.raises(SystemExit):
+        _train(tmp_path, "n_epoch=3")  # a misspelt PPO argument
+    with pytest.raises(SystemExit):
+        _train(tmp_path, "n_epochs=2.5")
+    with pytest.raises(SystemExit):
+        _train(tmp_path, "eval_freq=0")
+    with pytest.raises(ValueError, match="unknown hyperparameter 'tau'"):
+        train.validate_hyperparams("ppo", {"tau": 0.1})
+    assert not (tmp_path / "ppo").exists() or not list((tmp_path / "ppo").iterdir())
+    run_dir = _train(tmp_path, timesteps=ROLLOUT)
+    with pytest.raises(ValueError, match="takes --timesteps only"):
+        train.train(resume=run_dir, hyperparams={"n_epochs": 3})
+    with pytest.raises(SystemExit):
+        train.main(["--resume", str(run_dir), "--seed", "5"])
 
 
 class _TruncationProbe(BaseCallback):
@@ -120,10 +165,11 @@ class _TruncationProbe(BaseCallback):
 
 def test_truncation_is_bootstrapped_in_the_train_pipeline(tmp_path: Path) -> None:
     probe = _TruncationProbe()
-    train.train("ppo", "still_water", seed=0, timesteps=512, env_kwargs={"grid_cells": 16, "max_cycles": 20},
-                hyperparams={"n_steps": 64, "batch_size": 128, "n_epochs": 1, "n_envs": 1}, log_folder=tmp_path,
+    train.train("ppo", "still_water", seed=0, timesteps=4 * ROLLOUT,
+                env_kwargs={"grid_cells": 16, "max_cycles": 20, "waypoint": {"hold": 5}},
+                hyperparams={"n_steps": 8, "batch_size": 32, "n_epochs": 1, "n_envs": 1}, log_folder=tmp_path,
                 progress_bar=False, callbacks=[probe])
-    assert probe.checked >= 8 * 3  # 64 decisions per rollout, 20 per episode: 3 truncations × 8 vessels each
+    assert probe.checked >= 8 * 6  # 8 steps per rollout, 4 per episode: 2 truncations × 8 vessels each rollout
 
 
 def test_vec_env_rows_and_truncation_info() -> None:
@@ -134,21 +180,9 @@ def test_vec_env_rows_and_truncation_info() -> None:
         for _ in range(3):
             _, _, dones, infos = venv.step(np.zeros((16, 2), dtype=np.float32))
         assert dones.all() and all(i["TimeLimit.truncated"] and "terminal_observation" in i and "episode" in i for i in infos)
+        assert all(0 < i["normalized_cost"] < 10 for i in infos)
     finally:
         venv.close()
-
-
-@pytest.mark.skipif(not batched_available(), reason="flowcov_env.sb3_vec_env not installed")
-def test_batched_vec_env_trains_like_the_adaptor(tmp_path: Path) -> None:
-    venv = make_vec_env("still_water", {"grid_cells": 16, "max_cycles": 3}, n_envs=2, seed=5, vec_env="batched")
-    reference = make_vec_env("still_water", {"grid_cells": 16, "max_cycles": 3}, n_envs=2, seed=5)
-    try:
-        np.testing.assert_array_equal(venv.reset(), reference.reset())
-    finally:
-        venv.close()
-        reference.close()
-    run_dir = _train(tmp_path, "--vec-env", "batched", "--no-progress-bar", timesteps=512)
-    assert (run_dir / "model.zip").exists()
 
 
 def test_configuration_is_plain_data_and_safe() -> None:
@@ -165,83 +199,8 @@ def test_configuration_is_plain_data_and_safe() -> None:
         train.resolve_policy_kwargs({"activation_fn": "__import__('os')"})
     hyper = train.load_hyperparams("ppo", "still_water", overrides={"policy_kwargs": {"net_arch": [8]}})
     assert hyper["policy_kwargs"]["net_arch"] == [8] and hyper["policy_kwargs"]["activation_fn"] == "tanh"
-    assert train.load_hyperparams("sac", "default")["env_kwargs"]["action_mode"] == "velocity"
-
-
-def test_linear_surge_has_one_slope_through_zero() -> None:
-    b = np.array([[-1.0, 0.3], [-0.25, -1.0], [-0.1, 0.0], [0.0, 0.0], [0.6, 1.0]], dtype=np.float32)
-    a = linear_surge(b)
-    np.testing.assert_allclose(a[:, 0], [-1.0, -1.0, -0.4, 0.0, 0.6])
-    np.testing.assert_array_equal(a[:, 1], b[:, 1])
-    speed = np.where(a[:, 0] < 0, 0.25, 1.0) * a[:, 0]  # the env's velocity-mode surge scaling
-    np.testing.assert_allclose(speed[1:], b[1:, 0])  # u* ∝ b₀ on [-1/4, 1]
-
-
-def _observation(x: float, y: float, heading: float) -> np.ndarray:
-    """A still_water observation row with only position (Q mapped to [-1, 1]²) and heading filled in."""
-    obs = np.zeros(25, dtype=np.float32)
-    obs[0:4] = [(x - 30.0) / 30.0, (y - 30.0) / 30.0, np.cos(heading), np.sin(heading)]
-    return obs
-
-
-def test_waypoint_guidance_holds_at_zero_and_steers_by_line_of_sight() -> None:
-    geometry = WaypointGeometry.from_config(resolve_scenario("still_water"))
-    assert geometry.centre == (30.0, 30.0) and geometry.half_extent == (30.0, 30.0)
-    config = WaypointConfig()
-    obs = np.stack([_observation(10.0, 20.0, 0.0)] * 4)
-    outputs = np.array([[0.0, 0.0], [1.0, 0.0], [-1.0, 0.0], [0.0, 0.5]])
-    targets = waypoint_targets(outputs, obs, geometry, config)
-    np.testing.assert_allclose(targets, [[10, 20], [20, 20], [0, 20], [10, 25]], atol=1e-5)
-    actions = waypoint_guidance(targets, obs, geometry, config)
-    np.testing.assert_array_equal(actions[0], [0.0, 0.0])  # output 0: hold still
-    np.testing.assert_allclose(actions[1], [0.6 / 1.2, 0.0], atol=1e-6)  # ahead, 10 m: cruise speed, no turn
-    np.testing.assert_allclose(np.abs(actions[2]), [0.0, 1.0], atol=1e-6)  # behind: turn in place (|e| = π, clipped)
-    np.testing.assert_allclose(actions[3], [0.0, 1.0], atol=1e-6)  # abeam to port: cos e = 0, turn left
-    near = waypoint_targets(np.array([[0.06, 0.0]]), obs[:1], geometry, config)  # 0.6 m: inside the ramp
-    assert 0.0 < waypoint_guidance(near, obs[:1], geometry, config)[0, 0] < 0.1 * 0.6 / 1.2
-    with pytest.raises(ValueError, match="unknown waypoint keys"):
-        WaypointConfig.from_data({"hold": 5, "horizon": 3})
-    with pytest.raises(ValueError, match="hold"):
-        WaypointConfig(hold=0)
-    with pytest.raises(ValueError, match="no action_transform"):
-        make_vec_env("still_water", {"action_mode": "velocity", "grid_cells": 16}, waypoint={}, action_transform="linear_surge")
-
-
-def test_waypoint_vec_env_holds_each_decision_and_matches_the_policy(tmp_path: Path) -> None:
-    kwargs = {"action_mode": "velocity", "grid_cells": 16, "max_cycles": 20}
-    venv = make_vec_env("still_water", kwargs, n_envs=1, seed=0, waypoint={"hold": 5})
-    try:
-        obs = venv.reset()
-        for k in range(4):  # 20 env decisions = 4 policy decisions of 5
-            previous = obs
-            obs, rewards, dones, infos = venv.step(np.zeros((8, 2), dtype=np.float32))
-            assert dones.all() == (k == 3)
-        terminal = np.stack([i["terminal_observation"] for i in infos])
-        np.testing.assert_allclose(terminal[:, 0:4], previous[:, 0:4], atol=1e-6)  # output 0 holds still (at rest)
-        assert np.allclose(terminal[:, -1], 1.0) and np.allclose(previous[:, -1], 15 / 20)  # time feature
-    finally:
-        venv.close()
-
-    run_dir = _train(tmp_path, "waypoint={hold: 5}", "--no-progress-bar", timesteps=256)
-    policy = SB3Policy.load(run_dir)
-    assert policy.waypoint.hold == 5
-    calls = []
-    predict = policy.model.predict
-    policy.model.predict = lambda *a, **k: calls.append(1) or predict(*a, **k)
-    env = policy.make_env("still_water", grid_cells=16, max_cycles=20)
-    observations, _ = env.reset(seed=0)
-    policy.reset(0)
-    for _ in range(10):
-        observations, *_ = env.step(policy.act(observations))
-    assert len(calls) == 2  # one network decision per hold
-    policy.check_env(env)
-    with pytest.raises(ValueError, match="training region"):
-        policy.check_env(policy.make_env("still_water", grid_cells=16, region=(0.0, 100.0, 0.0, 100.0)))
-    venv = make_vec_env("still_water", kwargs, n_envs=1, seed=0, waypoint={"hold": 5})
-    try:  # the same two decisions through the training wrapper reach the same state
-        obs = venv.reset()
-        for _ in range(2):
-            obs, *_ = venv.step(predict(obs, deterministic=True)[0])
-    finally:
-        venv.close()
-    np.testing.assert_allclose(obs, np.stack([observations[a] for a in env.possible_agents]), atol=1e-5)
+    for algo in ("ppo", "sac"):
+        for scenario in ("still_water", "default", "strong_current"):
+            hyper = train.load_hyperparams(algo, scenario)
+            assert hyper["env_kwargs"]["action_mode"] == "waypoint"
+            train.validate_hyperparams(algo, hyper)

@@ -20,19 +20,17 @@ Writes into ``--out`` (default ``<log folder of the first run>/compare/<scenario
 * ``<run>.gif``: the first run's learned policy on the first seed (``render_mode="rgb_array"``, imageio);
 * ``compare.yml``: the arguments and the overrides used.
 
-Every episode is run by the baselines' own runner (``baselines.episodes.run_episode``) and scored by
-``baselines.evaluate.episode_metrics`` against the same H_CVT(t) references (``baselines.references``), so the
-numbers are comparable with ``python -m baselines.evaluate``'s. A learned policy (``training.policies.SB3Policy``)
-runs in the scenario with its own action interface (``SB3Policy.env_overrides``, e.g. ``action_mode="velocity"``);
-the baselines run with the scenario's thrust interface. Physics, current, density, cost and seeds are shared.
+This is one user of the framework-agnostic scoring (:func:`baselines.evaluate.score_policies`'s machinery):
+every episode is run by the baselines' own runner and scored against the same H_CVT(t) references, so the
+numbers are comparable with ``python -m baselines.evaluate``'s. A learned policy (``training.policies.SB3Policy``
+for ``training.train`` runs, ``training.torch_ppo.TorchPolicy`` for ``training.torch_ppo`` runs) runs in the
+scenario with its own action interface (its ``env_overrides``, e.g. ``action_mode="waypoint"``); the baselines
+run with the scenario's thrust interface. Physics, current, density, cost and seeds are shared.
 """
 
 from __future__ import annotations
 
 import argparse
-import hashlib
-import json
-import pickle
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -40,139 +38,36 @@ from typing import Any
 import numpy as np
 import yaml
 
-from training.policies import SB3Policy
 from training.train import parse_key_values
 
-__all__ = ["run_records", "references", "score", "plot_cost_ratio", "plot_learning_curves", "write_gif", "main"]
+__all__ = ["load_policy", "plot_cost_ratio", "plot_learning_curves", "write_gif", "main"]
 
 
-def _factory(policy: SB3Policy):
-    def make(env: Any) -> SB3Policy:
-        policy.check_env(env)
-        return policy
+def load_policy(run_dir: str | Path, which: str = "final") -> Any:
+    """The trained policy of a run folder: ``training.train``'s (SB3) or ``training.torch_ppo``'s."""
+    with open(Path(run_dir) / "config.yml", encoding="utf-8") as stream:
+        algo = yaml.safe_load(stream)["algo"]
+    if algo == "torch_ppo":
+        if which != "final":
+            raise ValueError(f"{run_dir}: a torch_ppo run keeps its final model only")
+        from training.torch_ppo import TorchPolicy
 
-    return make
+        return TorchPolicy.load(run_dir)
+    from training.policies import SB3Policy
+
+    return SB3Policy.load(run_dir, which=which)
 
 
 def _run_group(run_dir: Path) -> str:
     with open(run_dir / "config.yml", encoding="utf-8") as stream:
         config = yaml.safe_load(stream)
-    return f"{config['algo']} ({config['scenario']})"
-
-
-def _cached_baseline(cache: Path | None, scenario: str, overrides: dict[str, Any], name: str, seed: int) -> Any:
-    """A baseline's episode record, from ``cache`` if it holds the same (scenario, overrides, policy, seed)."""
-    from baselines import episodes
-
-    if cache is None:
-        return episodes.run_episode(scenario, overrides, name, seed)
-    key = hashlib.sha1(json.dumps([scenario, overrides, name, seed], sort_keys=True, default=str).encode()).hexdigest()[:16]
-    path = cache / f"{scenario}_{name}_seed{seed}_{key}.pkl"
-    if path.exists():
-        with open(path, "rb") as stream:
-            return pickle.load(stream)
-    record = episodes.run_episode(scenario, overrides, name, seed)
-    cache.mkdir(parents=True, exist_ok=True)
-    with open(path, "wb") as stream:
-        pickle.dump(record, stream)
-    return record
-
-
-def run_records(scenario: str, overrides: dict[str, Any], baselines: Sequence[str],
-                learned: Sequence[tuple[str, SB3Policy]], seeds: Sequence[int], progress: bool = True,
-                cache: Path | None = None) -> list[Any]:
-    """:class:`baselines.episodes.EpisodeRecord` of every policy on every seed, by the baselines' own episode runner.
-
-    A learned policy is registered under its name in ``baselines.episodes.POLICY_FACTORIES`` for the call and
-    runs with ``overrides`` plus its :attr:`SB3Policy.env_overrides` (its action interface). Baseline records
-    are kept in (and reused from) ``cache`` when given: they depend only on scenario, overrides and seed.
-    """
-    from tqdm import tqdm
-
-    from baselines import episodes
-
-    unknown = [n for n in baselines if n not in episodes.POLICY_FACTORIES]
-    if unknown:
-        raise ValueError(f"unknown baselines {unknown}; known: {list(episodes.POLICY_FACTORIES)}")
-    clash = [name for name, _ in learned if name in episodes.POLICY_FACTORIES]
-    if clash:
-        raise ValueError(f"learned policy names {clash} clash with the baselines'")
-    records = []
-    bar = tqdm(total=len(seeds) * (len(baselines) + len(learned)), desc=f"{scenario}: episodes", unit="ep",
-               disable=not progress)
-    try:
-        for name, policy in learned:
-            episodes.POLICY_FACTORIES[name] = _factory(policy)
-        for seed in seeds:
-            for name in baselines:
-                records.append(_cached_baseline(cache, scenario, overrides, name, seed))
-                bar.update()
-            for name, policy in learned:
-                records.append(episodes.run_episode(scenario, {**overrides, **policy.env_overrides}, name, seed))
-                bar.update()
-    finally:
-        for name, _ in learned:
-            episodes.POLICY_FACTORIES.pop(name, None)
-        bar.close()
-    return records
-
-
-def references(records: Sequence[Any], scenario: str, overrides: dict[str, Any], samples: int, restarts: int,
-               iterations: int, progress: bool = True) -> dict[int, tuple[np.ndarray, np.ndarray, float]]:
-    """Per seed: (reference times, H_CVT at them, H* at the end), as :func:`baselines.evaluate.evaluate` computes them."""
-    from tqdm import tqdm
-
-    from baselines.episodes import make_env
-    from baselines.references import reference_task, solve_reference
-
-    env = make_env(scenario, overrides)
-    config, grid = env.config, env.grid
-    env.close()
-    tasks: dict[str, Any] = {}
-    keys: dict[int, list[tuple[float, str]]] = {}
-    warm: dict[str, list[np.ndarray]] = {}
-    for seed in sorted({r.seed for r in records}):
-        base = next(r for r in records if r.seed == seed)
-        indices = np.unique(np.linspace(0, len(base.times) - 1, max(2, samples)).round().astype(int))
-        keys[seed] = []
-        for index in indices:
-            task = reference_task(config, grid, base.density_grid, base.current[index], float(base.times[index]))
-            tasks.setdefault(task.key, task)
-            keys[seed].append((float(base.times[index]), task.key))
-        for r in records:
-            if r.seed == seed and r.policy in ("lloyd_clairvoyant", "adaptive") and not r.failed:
-                warm.setdefault(keys[seed][-1][1], []).append(r.final_positions)
-    solved = {}
-    for key, task in tqdm(tasks.items(), desc=f"{scenario}: H_CVT references", unit="ref", disable=not progress):
-        solved[key] = solve_reference(task, restarts, iterations, np.stack(warm[key]) if key in warm else None, 0, True)
-    return {seed: (np.array([t for t, _ in ks]), np.array([solved[k].cost for _, k in ks]), solved[ks[-1][1]].refined_cost)
-            for seed, ks in keys.items()}
-
-
-def score(records: Sequence[Any], refs: dict[int, tuple[np.ndarray, np.ndarray, float]],
-          groups: dict[str, str]) -> list[dict[str, Any]]:
-    """Table rows (:func:`baselines.evaluate.summarise`), plus one pooled row per group of several runs."""
-    from baselines.evaluate import episode_metrics, summarise
-
-    metrics: dict[str, list[dict[str, float]]] = {}
-    information: dict[str, str] = {}
-    failures: dict[str, int] = {}
-    pooled: dict[str, list[Any]] = {}
-    for r in records:
-        members = [p for p, g in groups.items() if g == groups.get(r.policy)]
-        if r.policy in groups and len(members) > 1:
-            pooled.setdefault(f"{groups[r.policy]}, all {len(members)} runs", []).append(r)
-    for name, r in [(r.policy, r) for r in records] + [(n, r) for n, rs in pooled.items() for r in rs]:
-        times, costs, refined = refs[r.seed]
-        metrics.setdefault(name, []).append(episode_metrics(r, times, costs, refined))
-        information[name] = r.information
-        failures[name] = failures.get(name, 0) + int(r.failed)
-    return summarise(metrics, information, failures)
+    scenario = config.get("scenario") or config["arguments"]["scenario"]
+    critic = (config.get("arguments") or {}).get("critic")
+    return f"{config['algo']}{f' {critic} critic' if critic == 'state' else ''} ({scenario})"
 
 
 # ---------------------------------------------------------------------------------------- outputs
-def plot_cost_ratio(records: Sequence[Any], refs: dict[int, tuple[np.ndarray, np.ndarray, float]],
-                    groups: dict[str, str], path: str | Path, title: str = "") -> None:
+def plot_cost_ratio(records: Sequence[Any], refs: Any, groups: dict[str, str], path: str | Path, title: str = "") -> None:
     """H(t)/H_CVT(t), mean over seeds (band ± std), one line per policy; a group of several runs drawn thick."""
     import matplotlib
 
@@ -182,7 +77,7 @@ def plot_cost_ratio(records: Sequence[Any], refs: dict[int, tuple[np.ndarray, np
     ratios: dict[str, list[np.ndarray]] = {}
     times: dict[str, np.ndarray] = {}
     for r in records:
-        ref_t, ref_h, _ = refs[r.seed]
+        ref_t, ref_h, _ = refs.of(r.seed)
         ratio = r.cost / np.interp(r.times, ref_t, ref_h)
         for name in [r.policy] + ([groups[r.policy]] if r.policy in groups else []):
             ratios.setdefault(name, []).append(ratio)
@@ -215,10 +110,19 @@ def plot_cost_ratio(records: Sequence[Any], refs: dict[int, tuple[np.ndarray, np
 
 
 def load_learning_curve(run_dir: str | Path) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
-    """(agent-steps, mean reward per decision at each evaluation, config) of a run's ``evaluations.npz``."""
+    """(agent-steps, mean reward per step, config): at each evaluation of a ``training.train`` run
+    (``evaluations.npz``, the deterministic policy on the evaluation seeds), or over each rollout of a
+    ``training.torch_ppo`` run (``progress.csv``, the exploring policy)."""
     run_dir = Path(run_dir)
     with open(run_dir / "config.yml", encoding="utf-8") as stream:
         config = yaml.safe_load(stream)
+    if (run_dir / "progress.csv").exists():
+        import csv
+
+        with open(run_dir / "progress.csv", newline="") as stream:
+            rows = list(csv.DictReader(stream))
+        return (np.array([float(r["agent_steps"]) for r in rows]), np.array([float(r["mean_reward"]) for r in rows]),
+                config)
     data = np.load(run_dir / "evaluations.npz")
     lengths = np.maximum(data["ep_lengths"].mean(axis=1), 1)
     return data["timesteps"], data["results"].mean(axis=1) / lengths, config
@@ -233,11 +137,12 @@ def plot_learning_curves(run_dirs: Sequence[str | Path], path: str | Path) -> No
 
     panels: dict[str, list[tuple[str, np.ndarray, np.ndarray]]] = {}
     for run_dir in map(Path, run_dirs):
-        if not (run_dir / "evaluations.npz").exists():
+        if not ((run_dir / "evaluations.npz").exists() or (run_dir / "progress.csv").exists()):
             continue
         steps, reward, config = load_learning_curve(run_dir)
-        env = config.get("env_config", {})
-        title = f"{config['algo']} on {config['scenario']} (reward {env.get('reward', '?')})"
+        seed = config.get("seed", (config.get("arguments") or {}).get("seed"))
+        config["seed"] = seed
+        title = _run_group(run_dir)
         panels.setdefault(title, []).append((f"{run_dir.name} (seed {config['seed']})", steps, reward))
     if not panels:
         return
@@ -251,7 +156,7 @@ def plot_learning_curves(run_dirs: Sequence[str | Path], path: str | Path) -> No
             ax.plot(curves[0][1][:length], mean, color="k", lw=2.2, label=f"mean of {len(curves)} runs")
         ax.set_title(title)
         ax.set_xlabel("agent-steps")
-        ax.set_ylabel("eval reward per decision per vessel")
+        ax.set_ylabel("reward per step per vessel")
         ax.legend(fontsize=7)
         ax.grid(alpha=0.3)
     fig.tight_layout()
@@ -259,13 +164,14 @@ def plot_learning_curves(run_dirs: Sequence[str | Path], path: str | Path) -> No
     plt.close(fig)
 
 
-def write_gif(policy: SB3Policy, scenario: str, seed: int, overrides: dict[str, Any], path: str | Path,
+def write_gif(policy: Any, scenario: str, seed: int, overrides: dict[str, Any], path: str | Path,
               every: int = 4, fps: int = 10) -> None:
     """An animation of a learned policy on one seed (``render_mode="rgb_array"``), a frame every ``every`` decisions."""
     import imageio.v2 as imageio
 
-    env = policy.make_env(scenario, render_mode="rgb_array", **overrides)
-    policy.check_env(env)
+    from flowcov_env import parallel_env
+
+    env = parallel_env(scenario=scenario, render_mode="rgb_array", **{**overrides, **policy.env_overrides})
     try:
         observations, _ = env.reset(seed=seed)
         policy.reset(seed)
@@ -290,7 +196,8 @@ def build_parser() -> argparse.ArgumentParser:
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("runs", nargs="*", metavar="RUN_DIR", help="run folders written by training.train")
     parser.add_argument("--scenario", default=None, help="evaluation scenario (default: the first run's)")
-    parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2, 3, 4])
+    parser.add_argument("--seeds", nargs="+", type=int, default=list(range(100, 108)),
+                        help="evaluation seeds (default 100–107: no training run resets to them)")
     parser.add_argument("--env-kwargs", nargs="*", default=[], metavar="KEY=VALUE",
                         help="scenario overrides for every policy (values by yaml.safe_load)")
     parser.add_argument("--baselines", nargs="*", default=list(DEFAULT_BASELINES),
@@ -303,23 +210,24 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--iterations", type=int, default=100, help="Lloyd iterations per restart at most")
     parser.add_argument("--cache", default=None, help="folder to keep and reuse the baselines' episode records")
     parser.add_argument("--no-gif", dest="gif", action="store_false")
-    parser.add_argument("--gif-every", type=int, default=4, help="decisions per GIF frame")
+    parser.add_argument("--gif-every", type=int, default=1, help="env steps per GIF frame")
+    parser.add_argument("--workers", type=int, default=2, help="worker processes for the baselines and references")
     parser.add_argument("--no-progress", dest="progress", action="store_false")
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> Path:
-    from baselines.episodes import single_blas_thread
-    from baselines.evaluate import EVALUATION_OVERRIDES, write_tables
+    from baselines.evaluate import EVALUATION_OVERRIDES, Contender, evaluate
+    from baselines.policy import as_factory
 
     args = build_parser().parse_args(argv)
-    single_blas_thread()  # the episodes run in this process: small matrices, and BLAS threads only contend
     runs = [Path(r) for r in args.runs]
     if not runs and (args.scenario is None or args.out is None):
         raise SystemExit("without RUN_DIR (baselines only, e.g. to fill --cache) give --scenario and --out")
     if args.scenario is None:
         with open(runs[0] / "config.yml", encoding="utf-8") as stream:
-            args.scenario = yaml.safe_load(stream)["scenario"]
+            config = yaml.safe_load(stream)
+        args.scenario = config.get("scenario") or config["arguments"]["scenario"]
     scenario = args.scenario
     overrides = {**EVALUATION_OVERRIDES.get(scenario, {}), **parse_key_values(args.env_kwargs)}
     out = Path(args.out) if args.out else runs[0].parent.parent / "compare" / scenario
@@ -327,33 +235,28 @@ def main(argv: Sequence[str] | None = None) -> Path:
     with open(out / "compare.yml", "w", encoding="utf-8") as stream:
         yaml.safe_dump({**vars(args), "scenario": scenario, "overrides": overrides, "runs": [str(r) for r in runs]},
                        stream, sort_keys=False)
-
-    learned, groups = [], {}
+    contenders, learned = [], []
     for which in args.model:
         suffix = "" if which == "final" else f" ({which})"
         for run in runs:
-            policy = SB3Policy.load(run, which=which)
+            policy = load_policy(run, which)
             policy.name += suffix
-            learned.append((policy.name, policy))
-            groups[policy.name] = _run_group(run) + suffix
-    records = run_records(scenario, overrides, args.baselines, learned, args.seeds, args.progress,
-                          Path(args.cache) if args.cache else None)
-    refs = references(records, scenario, overrides, args.reference_samples, args.restarts, args.iterations, args.progress)
-    rows = score(records, refs, groups)
-    header = "\n".join([
-        f"# Learned policies beside the baselines on `{scenario}`",
-        "",
-        f"Seeds {list(args.seeds)}; scenario overrides for every policy `{overrides}`; each learned policy also runs "
-        "with its training action interface (" + "; ".join(f"{n}: `{p.env_overrides}`" for n, p in learned) + ").",
-        f"H_CVT(t) at {args.reference_samples} times per seed ({args.restarts} Lloyd restarts + warm starts), as in "
-        "`python -m baselines.evaluate`; intervals: 95 % Student t over seeds (pooled rows: over runs × seeds).",
-    ])
-    write_tables(rows, out, header)
-    plot_cost_ratio(records, refs, groups, out / "cost_ratio.png",
+            learned.append(policy)
+            contenders.append(Contender(policy.name, as_factory(policy, policy.name), policy.env_overrides,
+                                        _run_group(run) + suffix))
+    notes = "Each learned policy runs with its training interface (" + "; ".join(
+        f"{p.name}: `{p.env_overrides}`" for p in learned) + ")."
+    evaluation = evaluate(scenario, list(args.seeds), out, list(args.baselines), overrides, args.workers,
+                          args.reference_samples, args.restarts, args.iterations, frame_every=0, animation=False,
+                          progress=args.progress, contenders=contenders, cache=Path(args.cache) if args.cache else None,
+                          title="Learned policies beside the baselines", notes=notes)
+    records, references = evaluation.records, evaluation.references
+    groups = {c.name: c.group for c in contenders}
+    plot_cost_ratio(records, references, groups, out / "cost_ratio.png",
                     title=f"{scenario}: H(t)/H_CVT(t), mean ± std over seeds {list(args.seeds)}")
     plot_learning_curves(runs, out / "learning_curves.png")
     if args.gif and learned:
-        write_gif(learned[0][1], scenario, args.seeds[0], overrides, out / f"{runs[0].name}.gif", every=args.gif_every)
+        write_gif(learned[0], scenario, args.seeds[0], overrides, out / f"{runs[0].name}.gif", every=args.gif_every)
     print((out / "results.md").read_text(encoding="utf-8"))
     print(f"written to {out}")
     return out

@@ -7,9 +7,9 @@
 
 The policy is decentralised by construction: one network shared by all vessels maps each vessel's own
 observation row to its action; the rows are only stacked so that a single ``predict`` serves the fleet.
-A run trained with ``action_mode="velocity"`` (or an observation extra) must be run in an env with the same
-interface: :attr:`SB3Policy.env_overrides` holds those keys, :meth:`SB3Policy.make_env` applies them, and
-:meth:`SB3Policy.check_env` refuses an env that differs.
+The action is in the env's own interface (thrust, velocity set-points or waypoints, ``action_mode``), so a
+run must be evaluated in an env with the same interface: :attr:`SB3Policy.env_overrides` holds those keys,
+:meth:`SB3Policy.make_env` applies them, and :meth:`SB3Policy.check_env` refuses an env that differs.
 """
 
 from __future__ import annotations
@@ -28,10 +28,19 @@ from flowcov_env import parallel_env
 __all__ = ["SB3Policy", "INTERFACE_KEYS"]
 
 #: ScenarioConfig keys that change what an action or an observation means; a policy must be run with its own.
-INTERFACE_KEYS = ("action_mode", "speed_setpoint_max", "yaw_rate_setpoint_max", "tracking_gain",
-                  "observation_extras", "n_vessels")
+INTERFACE_KEYS = ("action_mode", "waypoint", "control_period", "speed_setpoint_max", "yaw_rate_setpoint_max",
+                  "tracking_gain", "observation_extras", "n_vessels", "region")
 
 _INFORMATION = "own state, current and density measured at the vessel, neighbours' positions (the env observation)"
+
+
+def _as_config_value(value: Any) -> Any:
+    """Plain data (lists, mappings) as the values a ``ScenarioConfig`` override takes (tuples)."""
+    if isinstance(value, list):
+        return tuple(value)
+    if isinstance(value, dict):
+        return {k: _as_config_value(v) for k, v in value.items()}
+    return value
 
 
 class SB3Policy:
@@ -43,35 +52,21 @@ class SB3Policy:
         env_config: the training env's resolved ``ScenarioConfig`` as plain data (``config.yml["env_config"]``).
         obs_normalizer: a ``VecNormalize`` whose observation statistics are applied (if it normalises them).
         deterministic: use the mean action (default) instead of sampling.
-        action_transform: the training's map network output → env action (``training.envs.ACTION_TRANSFORMS``).
-        waypoint: the training's ``waypoint`` hyperparameters (``training.envs.WaypointConfig`` fields) or ``None``:
-            then the network decides every ``hold``-th call and sets waypoints that the line-of-sight law
-            (``training.envs.waypoint_guidance``) steers to at every call, exactly as in training.
     """
 
     def __init__(self, model: BaseAlgorithm, name: str = "ppo", env_config: dict[str, Any] | None = None,
-                 obs_normalizer: Any = None, deterministic: bool = True, action_transform: str | None = None,
-                 waypoint: dict[str, Any] | None = None) -> None:
-        from training.envs import ACTION_TRANSFORMS, WaypointConfig, WaypointGeometry
-
+                 obs_normalizer: Any = None, deterministic: bool = True) -> None:
         self.model = model
-        self.action_transform = action_transform or "none"
-        if self.action_transform not in ACTION_TRANSFORMS:
-            raise ValueError(f"unknown action_transform {action_transform!r}; known: {sorted(ACTION_TRANSFORMS)}")
-        self._transform = ACTION_TRANSFORMS[self.action_transform]
         self.name = name
         self.env_config = dict(env_config or {})
         self.obs_normalizer = obs_normalizer if getattr(obs_normalizer, "norm_obs", False) else None
         self.deterministic = deterministic
         extras = self.env_config.get("observation_extras") or []
         self.information = _INFORMATION + (f" + {', '.join(extras)} (privileged)" if extras else "")
+        if self.env_config.get("action_mode") == "waypoint":
+            hold = (self.env_config.get("waypoint") or {}).get("hold")
+            self.information += f"; waypoint actions held {hold:g} s (the env's line-of-sight guidance)"
         self.run_dir: Path | None = None
-        self.waypoint = WaypointConfig.from_data(waypoint) if waypoint is not None else None
-        if self.waypoint is not None:
-            self.information += f"; waypoint actions held {self.waypoint.hold} decisions (line-of-sight guidance)"
-        self._geometry = WaypointGeometry.from_config(self.env_config) if self.waypoint is not None else None
-        self._targets: np.ndarray | None = None
-        self._calls = 0
 
     @classmethod
     def load(cls, run_dir: str | Path, which: str = "final", name: str | None = None, deterministic: bool = True) -> SB3Policy:
@@ -101,9 +96,7 @@ class SB3Policy:
         if (run_dir / "vecnormalize.pkl").exists():
             with open(run_dir / "vecnormalize.pkl", "rb") as stream:
                 normalizer = pickle.load(stream)
-        hyperparams = config.get("hyperparams") or {}
-        policy = cls(model, name or f"{config['algo']} {run_dir.name}", config.get("env_config"), normalizer, deterministic,
-                     hyperparams.get("action_transform"), hyperparams.get("waypoint"))
+        policy = cls(model, name or f"{config['algo']} {run_dir.name}", config.get("env_config"), normalizer, deterministic)
         policy.run_dir = run_dir
         return policy
 
@@ -111,10 +104,7 @@ class SB3Policy:
     @property
     def env_overrides(self) -> dict[str, Any]:
         """The training env's values of :data:`INTERFACE_KEYS` (to apply to an evaluation scenario)."""
-        out = {key: self.env_config[key] for key in INTERFACE_KEYS if key in self.env_config}
-        if "observation_extras" in out:
-            out["observation_extras"] = tuple(out["observation_extras"])
-        return out
+        return {key: _as_config_value(self.env_config[key]) for key in INTERFACE_KEYS if key in self.env_config}
 
     def make_env(self, scenario: str = "default", **kwargs: Any):
         """``parallel_env(scenario, **kwargs)`` with this policy's :attr:`env_overrides` on top."""
@@ -122,26 +112,21 @@ class SB3Policy:
 
     def check_env(self, env: Any) -> None:
         """Raise ``ValueError`` if ``env`` does not have the interface this policy was trained on."""
-        config = env.unwrapped.config if hasattr(env, "unwrapped") else env.config
-        for key, value in self.env_overrides.items():
-            actual = getattr(config, key)
-            if (tuple(actual) if isinstance(actual, (list, tuple)) else actual) != value:
-                raise ValueError(f"{self.name}: trained with {key}={value!r}, the env has {key}={actual!r}; "
-                                 f"build the env with SB3Policy.make_env(...)")
-        if self._geometry is not None:
-            from training.envs import WaypointGeometry
+        from training.envs import scenario_to_data
 
-            if WaypointGeometry.from_config(config) != self._geometry:
-                raise ValueError(f"{self.name}: its waypoint guidance reads positions in the training region "
-                                 f"{self._geometry}, the env has {WaypointGeometry.from_config(config)}")
+        config = env.unwrapped.config if hasattr(env, "unwrapped") else env.config
+        for key in INTERFACE_KEYS:
+            if key in self.env_config and scenario_to_data(getattr(config, key)) != self.env_config[key]:
+                raise ValueError(f"{self.name}: trained with {key}={self.env_config[key]!r}, the env has "
+                                 f"{key}={scenario_to_data(getattr(config, key))!r}; build the env with "
+                                 f"SB3Policy.make_env(...)")
         expected = self.model.observation_space.shape
         actual_shape = env.observation_space(env.possible_agents[0]).shape
         if tuple(actual_shape) != tuple(expected):
             raise ValueError(f"{self.name}: observation shape {actual_shape} but the model expects {expected}")
 
     def reset(self, seed: int | None = None) -> None:
-        """Forget the waypoints (the next call decides); seeds SB3's sampling when not deterministic."""
-        self._targets, self._calls = None, 0
+        """Seeds SB3's sampling when not deterministic (the network keeps no state between steps)."""
         if seed is not None and not self.deterministic:
             self.model.set_random_seed(seed)
 
@@ -151,22 +136,8 @@ class SB3Policy:
         if not agents:
             return {}
         batch = np.stack([np.asarray(observations[a], dtype=np.float32) for a in agents])
-        raw = batch
         if self.obs_normalizer is not None:
             batch = self.obs_normalizer.normalize_obs(batch)
-        if self.waypoint is not None:
-            return self._act_waypoint(agents, batch, raw)
         actions, _ = self.model.predict(batch, deterministic=self.deterministic)
-        actions = self._transform(np.clip(np.asarray(actions, dtype=np.float32), -1.0, 1.0), raw)
-        return {agent: actions[i] for i, agent in enumerate(agents)}
-
-    def _act_waypoint(self, agents: list[str], batch: np.ndarray, raw: np.ndarray) -> Actions:
-        """Waypoint actions: a network decision every ``hold`` calls, the guidance law at every call."""
-        from training.envs import waypoint_guidance, waypoint_targets
-
-        if self._targets is None or self._calls % self.waypoint.hold == 0:
-            outputs, _ = self.model.predict(batch, deterministic=self.deterministic)
-            self._targets = waypoint_targets(outputs, raw, self._geometry, self.waypoint)
-        self._calls += 1
-        actions = waypoint_guidance(self._targets, raw, self._geometry, self.waypoint)
+        actions = np.clip(np.asarray(actions, dtype=np.float32), -1.0, 1.0)
         return {agent: actions[i] for i, agent in enumerate(agents)}

@@ -1,41 +1,60 @@
-"""Train one policy shared by all vessels with Stable-Baselines3 (rl-baselines3-zoo style).
+"""Train one policy shared by all vessels with Stable-Baselines3 (rl-baselines3-zoo style), resumable.
 
 Usage::
 
     python -m training.train --algo ppo --scenario still_water --seed 0
-    python -m training.train --algo ppo --scenario default --seed 1 --timesteps 400000 --n-envs 2
+    python -m training.train --algo ppo --scenario default --seed 1 --timesteps 4000000 --n-envs 16
     python -m training.train --algo ppo --scenario default --env-kwargs max_cycles=200 "vessel={thrust_max: 2.0}"
     python -m training.train --algo ppo --scenario default --hyperparams n_epochs=5 "policy_kwargs={net_arch: [32, 32]}"
-    python -m training.train --resume logs/ppo/default_1 --timesteps 600000
+    python -m training.train --resume logs/ppo/default_1 --timesteps 6000000
 
 Hyperparameters come from ``training/hyperparams/<algo>.yml`` keyed by scenario (``defaults`` deep-merged
 under each entry; see the comments there), then ``--hyperparams key=value`` overrides (each value parsed
 by ``yaml.safe_load``). Nothing is ever ``eval``-ed: ``policy_kwargs`` are plain mappings whose
-``activation_fn`` / ``optimizer_class`` are names resolved from a whitelist.
+``activation_fn`` / ``optimizer_class`` are names resolved from a whitelist. Every key and its type are
+checked against the algorithm's signature before anything is built or written.
 
-Timesteps are **agent-steps** (one vessel, one decision), SB3's ``num_timesteps`` on the row-per-vessel VecEnv; with
-``waypoint`` actions one decision is one *policy* decision, ``waypoint.hold`` env decisions (``training.envs.WaypointVecEnv``).
+Timesteps are **agent-steps** (one vessel, one env step), SB3's ``num_timesteps`` on the row-per-vessel
+VecEnv (:mod:`flowcov_env.sb3_vec_env`); in the recipes' waypoint mode one env step spans the waypoint hold.
 
-Each run gets a folder ``<log-folder>/<algo>/<scenario>_<n>/`` (n = 1, 2, ...) holding:
+Each run gets a folder ``<log-folder>/<algo>/<scenario>_<n>/`` (n = 1, 2, ...; made only once the run has
+been built, and removed again if it fails before its first checkpoint) holding:
 
 * ``args.yml`` (the command line), ``config.yml`` (resolved hyperparameters, env overrides and the resolved
-  ``ScenarioConfig`` as plain data, seed, versions);
+  ``ScenarioConfig`` as plain data, seed, versions, wall time per session);
 * ``model.zip`` (the final model) and ``vecnormalize.pkl`` (if the hyperparameters normalise);
-* ``best_model.zip`` and ``evaluations.npz`` (``EvalCallback`` on a separate env seeded ``seed + 10_000``,
-  re-seeded before every evaluation so every point of the learning curve is scored on the same episodes);
-* ``checkpoints/rl_model_<steps>_steps.zip`` (+ ``rl_model_vecnormalize_<steps>_steps.pkl``, and the replay
-  buffer for SAC), one every ``save_freq`` agent-steps and one at the end; ``--resume`` continues from the last;
-* ``monitor.csv`` is not written (VecMonitor keeps episode statistics in TensorBoard: ``tb/``).
+* ``best_model.zip`` and ``evaluations.npz``: every ``eval_freq`` agent-steps, at the start of a rollout,
+  the deterministic policy on a separate env seeded ``seed + 10_000`` and re-seeded before every
+  evaluation, so every point of the learning curve is scored on the same episodes;
+* ``checkpoints/rl_model_<steps>_steps/`` every ``save_freq`` agent-steps (at the start of a rollout, so
+  every step counted has been trained on) and at the end: the model, the VecNormalize statistics, SAC's
+  replay buffer, and ``state.pkl`` with everything else the run's future depends on (the simulation's
+  arrays and generators, the last observations, the monitor's and the normaliser's running sums, the
+  torch/numpy/python generators, the evaluation history and best score, the logger's pending values);
+* ``tb/`` TensorBoard (episode statistics from VecMonitor).
+
+Every file is written to a temporary name and renamed, so a kill leaves the old version or the new one.
+``--resume`` continues from the newest checkpoint that loads (falling back to older ones): the same
+episodes, the same random draws, the evaluation history appended and TensorBoard truncated at the
+checkpoint, so a resumed run is the run it would have been (tested bit for bit). It takes only
+``--timesteps`` (the new total), ``--threads`` and the display flags; anything else is refused.
 """
 
 from __future__ import annotations
 
 import argparse
 import copy
+import inspect
+import os
+import pickle
+import random
 import re
+import shutil
 import sys
 import time
-from collections.abc import Sequence
+import warnings
+from collections import deque
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -44,11 +63,12 @@ import torch
 import yaml
 from stable_baselines3 import PPO, SAC
 from stable_baselines3.common.base_class import BaseAlgorithm
-from stable_baselines3.common.callbacks import BaseCallback, CallbackList, CheckpointCallback, EvalCallback
+from stable_baselines3.common.callbacks import BaseCallback, CallbackList
+from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
-from stable_baselines3.common.vec_env import VecEnv, VecMonitor, VecNormalize
+from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper, VecMonitor, VecNormalize, sync_envs_normalization
 
-from training.envs import VEC_ENV_KINDS, RewardTransformVecEnv, batched_available, make_vec_env, resolve_scenario, scenario_to_data
+from training.envs import make_vec_env, resolve_scenario, scenario_to_data
 
 __all__ = [
     "ALGOS",
@@ -56,10 +76,11 @@ __all__ = [
     "HYPERPARAMS_DIR",
     "TRAIN_KEYS",
     "load_hyperparams",
+    "validate_hyperparams",
     "resolve_policy_kwargs",
     "parse_key_values",
     "next_run_dir",
-    "last_checkpoint",
+    "checkpoints",
     "train",
     "main",
 ]
@@ -81,9 +102,14 @@ OPTIMIZERS: dict[str, type[torch.optim.Optimizer]] = {"adam": torch.optim.Adam, 
 
 HYPERPARAMS_DIR = Path(__file__).resolve().parent / "hyperparams"
 
-#: Hyperparameter keys read by the train script; the rest go to the algorithm's constructor.
-TRAIN_KEYS = ("policy", "n_envs", "n_timesteps", "env_kwargs", "normalize", "eval_freq", "n_eval_envs", "save_freq",
-              "action_transform", "reward_transform", "waypoint")
+#: Hyperparameter keys read by the train script (with their types); the rest go to the algorithm's constructor.
+TRAIN_KEYS: dict[str, tuple[type, ...]] = {
+    "policy": (str,), "n_envs": (int,), "n_timesteps": (int,), "env_kwargs": (dict,), "normalize": (bool, dict),
+    "eval_freq": (int,), "n_eval_envs": (int,), "save_freq": (int,),
+}
+
+#: Constructor arguments set by the train script itself, never by the hyperparameters.
+RESERVED_KEYS = ("self", "policy", "env", "seed", "device", "tensorboard_log", "verbose", "_init_setup_model")
 
 #: Eval env seed = training seed + this (never the training episodes).
 EVAL_SEED_OFFSET = 10_000
@@ -167,6 +193,45 @@ def parse_key_values(items: Sequence[str] | None) -> dict[str, Any]:
     return out
 
 
+def validate_hyperparams(algo: str, hyperparams: dict[str, Any]) -> dict[str, Any]:
+    """Check every hyperparameter's name and type against the train script's keys and the algorithm's
+    constructor, before anything is built; returns the constructor arguments (:func:`algo_kwargs`).
+
+    Raises:
+        ValueError: an unknown algorithm or key (with the known ones), or a value of the wrong type.
+    """
+    if algo not in ALGOS:
+        raise ValueError(f"algo must be one of {sorted(ALGOS)}, got {algo!r}")
+    parameters = inspect.signature(ALGOS[algo].__init__).parameters
+    allowed = sorted(set(parameters) - set(RESERVED_KEYS))
+    for key, value in hyperparams.items():
+        if key in TRAIN_KEYS:
+            types = TRAIN_KEYS[key]
+            if isinstance(value, bool) and bool not in types or not isinstance(value, types):
+                raise ValueError(f"hyperparameter {key!r} must be {' or '.join(t.__name__ for t in types)}, "
+                                 f"got {value!r}")
+            if types == (int,) and value < 1:
+                raise ValueError(f"hyperparameter {key!r} must be ≥ 1, got {value!r}")
+            continue
+        if key not in parameters or key in RESERVED_KEYS:
+            raise ValueError(f"unknown hyperparameter {key!r} for {algo}; known: {sorted(TRAIN_KEYS)} and {allowed}")
+        default = parameters[key].default
+        schedulable = key in ("learning_rate", "clip_range", "clip_range_vf")
+        if isinstance(default, bool):
+            ok = isinstance(value, bool)
+        elif isinstance(default, int) and not isinstance(default, bool):
+            ok = isinstance(value, int) and not isinstance(value, bool)
+        elif isinstance(default, float):
+            ok = isinstance(value, (int, float)) and not isinstance(value, bool) or schedulable and isinstance(value, str)
+        else:
+            ok = True  # None or a class default: the constructor checks it
+        if not ok:
+            raise ValueError(f"hyperparameter {key!r} of {algo} must be like its default {default!r}, got {value!r}")
+        if isinstance(value, float) and not np.isfinite(value):
+            raise ValueError(f"hyperparameter {key!r} must be finite, got {value!r}")
+    return algo_kwargs(hyperparams)
+
+
 def next_run_dir(log_folder: str | Path, algo: str, scenario: str) -> Path:
     """``<log_folder>/<algo>/<scenario>_<n>`` with n one more than the largest existing (created)."""
     parent = Path(log_folder) / algo
@@ -177,23 +242,15 @@ def next_run_dir(log_folder: str | Path, algo: str, scenario: str) -> Path:
     return run_dir
 
 
-def last_checkpoint(run_dir: str | Path) -> tuple[Path, Path | None, Path | None]:
-    """The last checkpoint of a run: (model zip, VecNormalize pickle or None, replay buffer or None).
-
-    Raises:
-        FileNotFoundError: no checkpoint in ``run_dir/checkpoints``.
-    """
+def checkpoints(run_dir: str | Path) -> list[Path]:
+    """The run's checkpoint folders, newest first (``checkpoints/rl_model_<steps>_steps/``)."""
     folder = Path(run_dir) / "checkpoints"
     found = sorted(
-        (int(m.group(1)), p) for p in folder.glob(f"{CHECKPOINT_PREFIX}_*_steps.zip")
-        if (m := re.fullmatch(rf"{CHECKPOINT_PREFIX}_(\d+)_steps\.zip", p.name))
+        ((int(m.group(1)), p) for p in folder.iterdir()
+         if p.is_dir() and (m := re.fullmatch(rf"{CHECKPOINT_PREFIX}_(\d+)_steps", p.name))),
+        reverse=True,
     ) if folder.is_dir() else []
-    if not found:
-        raise FileNotFoundError(f"no checkpoint {CHECKPOINT_PREFIX}_<steps>_steps.zip in {folder}")
-    steps, model_path = found[-1]
-    vecnormalize = folder / f"{CHECKPOINT_PREFIX}_vecnormalize_{steps}_steps.pkl"
-    replay = folder / f"{CHECKPOINT_PREFIX}_replay_buffer_{steps}_steps.pkl"
-    return model_path, vecnormalize if vecnormalize.exists() else None, replay if replay.exists() else None
+    return [p for _, p in found]
 
 
 def _versions() -> dict[str, str]:
@@ -208,23 +265,213 @@ def _versions() -> dict[str, str]:
             "pettingzoo": pettingzoo.__version__, "numpy": np.__version__}
 
 
+# ---------------------------------------------------------------------------------------- atomic files
+def _replace_into(path: Path, write: Callable[[Path], None]) -> None:
+    """``write(temporary)`` then rename onto ``path``: a kill leaves the old file or the new one."""
+    path = Path(path)
+    temporary = path.with_name(f".{path.stem}.partial{path.suffix}")
+    write(temporary)
+    os.replace(temporary, path)
+
+
 def _dump(path: Path, data: Any) -> None:
-    with open(path, "w", encoding="utf-8") as stream:
-        yaml.safe_dump(data, stream, sort_keys=False, allow_unicode=True)
+    def write(temporary: Path) -> None:
+        with open(temporary, "w", encoding="utf-8") as stream:
+            yaml.safe_dump(data, stream, sort_keys=False, allow_unicode=True)
+
+    _replace_into(path, write)
 
 
-# ---------------------------------------------------------------------------------------- callbacks
-class ReseededEvalCallback(EvalCallback):
-    """``EvalCallback`` that re-seeds its env before every evaluation: each point of the curve sees the same episodes."""
+def _save_model(model: BaseAlgorithm, path: Path) -> None:
+    _replace_into(path, lambda temporary: model.save(str(temporary)))
 
-    def __init__(self, eval_env: VecEnv, eval_seed: int, **kwargs: Any) -> None:
-        super().__init__(eval_env, **kwargs)
-        self.eval_seed = eval_seed
+
+def _pickle(path: Path, value: Any) -> None:
+    def write(temporary: Path) -> None:
+        with open(temporary, "wb") as stream:
+            pickle.dump(value, stream)
+
+    _replace_into(path, write)
+
+
+# ---------------------------------------------------------------------------------------- run state
+def _layers(venv: VecEnv) -> tuple[VecNormalize | None, VecMonitor | None, Any]:
+    """The normaliser, the monitor and the base VecEnv under ``venv``."""
+    normalize = monitor = None
+    while isinstance(venv, VecEnvWrapper):
+        if isinstance(venv, VecNormalize):
+            normalize = venv
+        elif isinstance(venv, VecMonitor):
+            monitor = venv
+        venv = venv.venv
+    return normalize, monitor, venv
+
+
+class RunKeeper(BaseCallback):
+    """Evaluations and checkpoints of a run, at the start of rollouts (when every counted step is trained).
+
+    Evaluates every ``eval_freq`` agent-steps (the deterministic policy, one episode per row of the eval env,
+    re-seeded with ``eval_seed`` each time), appends to ``evaluations.npz``, keeps ``best_model.zip``; writes
+    a checkpoint every ``save_freq`` agent-steps. Its own state (the history, the best score, the next
+    due steps) travels in the checkpoint.
+    """
+
+    def __init__(self, run_dir: Path, eval_env: VecEnv, eval_seed: int, eval_freq: int, save_freq: int) -> None:
+        super().__init__()
+        self.run_dir, self.eval_env, self.eval_seed = run_dir, eval_env, eval_seed
+        self.eval_freq, self.save_freq = eval_freq, save_freq
+        self.history: dict[str, list] = {"timesteps": [], "results": [], "ep_lengths": []}
+        self.best_mean_reward = -np.inf
+        self.next_eval, self.next_save = eval_freq, save_freq
+        self.pending_log: dict[str, dict] | None = None
+
+    def state(self) -> dict[str, Any]:
+        return {"history": copy.deepcopy(self.history), "best_mean_reward": self.best_mean_reward,
+                "next_eval": self.next_eval, "next_save": self.next_save}
+
+    def restore(self, state: dict[str, Any]) -> None:
+        self.history = copy.deepcopy(state["history"])
+        self.best_mean_reward = state["best_mean_reward"]
+        self.next_eval, self.next_save = state["next_eval"], state["next_save"]
+
+    def _on_training_start(self) -> None:
+        if self.pending_log:  # the logger's values recorded before the checkpoint, not yet written
+            for name in ("name_to_value", "name_to_count", "name_to_excluded"):
+                getattr(self.logger, name).update(self.pending_log[name])
+            self.pending_log = None
+
+    def _on_rollout_start(self) -> None:
+        self.keep(final=False)
+
+    def keep(self, final: bool) -> None:
+        """Evaluate and checkpoint where due (``final``: the end of a session, a checkpoint in any case)."""
+        steps = self.model.num_timesteps
+        if steps >= self.next_eval or final and not self.history["timesteps"]:
+            self.next_eval = (steps // self.eval_freq + 1) * self.eval_freq
+            self.evaluate()
+        if steps >= self.next_save or final:
+            self.next_save = (steps // self.save_freq + 1) * self.save_freq
+            self.checkpoint()
 
     def _on_step(self) -> bool:
-        if self.eval_freq > 0 and self.n_calls % self.eval_freq == 0:
-            self.eval_env.seed(self.eval_seed)
-        return super()._on_step()
+        return True
+
+    def evaluate(self) -> None:
+        """One evaluation of the present model (see the class docstring)."""
+        if self.model.get_vec_normalize_env() is not None:
+            sync_envs_normalization(self.training_env, self.eval_env)
+        self.eval_env.seed(self.eval_seed)
+        rewards, lengths = evaluate_policy(self.model, self.eval_env, n_eval_episodes=self.eval_env.num_envs,
+                                           deterministic=True, return_episode_rewards=True, warn=False)
+        self.history["timesteps"].append(self.model.num_timesteps)
+        self.history["results"].append(list(rewards))
+        self.history["ep_lengths"].append(list(lengths))
+
+        def write(temporary: Path) -> None:
+            with open(temporary, "wb") as stream:
+                np.savez(stream, **{k: np.asarray(v) for k, v in self.history.items()})
+
+        _replace_into(self.run_dir / "evaluations.npz", write)
+        mean = float(np.mean(rewards))
+        self.logger.record("eval/mean_reward", mean)
+        self.logger.record("eval/mean_ep_length", float(np.mean(lengths)))
+        if mean > self.best_mean_reward:
+            self.best_mean_reward = mean
+            _save_model(self.model, self.run_dir / "best_model.zip")
+
+    def checkpoint(self) -> Path:
+        """Write ``checkpoints/rl_model_<steps>_steps/`` (into a temporary folder, then renamed)."""
+        model, steps = self.model, self.model.num_timesteps
+        folder = self.run_dir / "checkpoints"
+        final = folder / f"{CHECKPOINT_PREFIX}_{steps}_steps"
+        partial = folder / f".{final.name}.partial"
+        shutil.rmtree(partial, ignore_errors=True)
+        partial.mkdir(parents=True)
+        model.save(str(partial / "model.zip"))
+        normalize, monitor, base = _layers(model.get_env())
+        if normalize is not None:
+            normalize.save(str(partial / "vecnormalize.pkl"))
+        if isinstance(model, OffPolicyAlgorithm):
+            model.save_replay_buffer(str(partial / "replay_buffer.pkl"))
+        logger = model.logger
+        state = {
+            "num_timesteps": steps,
+            "env": base.get_state(),
+            "monitor": None if monitor is None else {k: copy.deepcopy(getattr(monitor, k)) for k in
+                                                     ("episode_returns", "episode_lengths", "episode_count")},
+            "normalize_returns": None if normalize is None else normalize.returns.copy(),
+            "last_obs": copy.deepcopy(model._last_obs),
+            "last_original_obs": copy.deepcopy(getattr(model, "_last_original_obs", None)),
+            "last_episode_starts": copy.deepcopy(model._last_episode_starts),
+            "episode_info": list(model.ep_info_buffer or []),
+            "rng": {"torch": torch.get_rng_state(), "numpy": np.random.get_state(), "python": random.getstate(),
+                    "action_space": model.action_space.np_random.bit_generator.state},
+            "keeper": self.state(),
+            "log": {name: dict(getattr(logger, name)) for name in ("name_to_value", "name_to_count", "name_to_excluded")},
+        }
+        with open(partial / "state.pkl", "wb") as stream:
+            pickle.dump(state, stream)
+        if final.exists():
+            shutil.rmtree(final)
+        os.replace(partial, final)
+        return final
+
+
+def _truncate_tensorboard(folder: Path, steps: int) -> None:
+    """Drop the events after ``steps`` from the run's TensorBoard files (a resumed run writes them again)."""
+    from tensorboard.backend.event_processing.event_file_loader import EventFileLoader
+    from tensorboard.summary.writer.event_file_writer import EventFileWriter
+
+    for path in sorted(folder.rglob("events.out.tfevents.*")):
+        events = list(EventFileLoader(str(path)).Load())
+        if all(event.step <= steps for event in events):
+            continue
+        staging = path.parent / ".truncating"
+        shutil.rmtree(staging, ignore_errors=True)
+        writer = EventFileWriter(str(staging))
+        for event in events:
+            if event.step <= steps and not event.HasField("file_version"):
+                writer.add_event(event)
+        writer.close()
+        (written,) = staging.glob("events.out.tfevents.*")
+        os.replace(written, path.parent / written.name)
+        path.unlink()
+        shutil.rmtree(staging, ignore_errors=True)
+
+
+def _load_checkpoint(algo_class: type[BaseAlgorithm], folder: Path, venv: VecEnv, tensorboard_log: str
+                     ) -> tuple[BaseAlgorithm, VecEnv, dict[str, Any]]:
+    """The model, the (re-wrapped) training env and the run state of one checkpoint folder."""
+    with open(folder / "state.pkl", "rb") as stream:
+        state = pickle.load(stream)
+    if (folder / "vecnormalize.pkl").exists():
+        venv = VecNormalize.load(str(folder / "vecnormalize.pkl"), venv)
+        venv.training = True
+        venv.returns = state["normalize_returns"]
+    model = algo_class.load(str(folder / "model.zip"), env=venv, device="cpu", tensorboard_log=tensorboard_log)
+    if (folder / "replay_buffer.pkl").exists() and isinstance(model, OffPolicyAlgorithm):
+        model.load_replay_buffer(str(folder / "replay_buffer.pkl"))
+    return model, venv, state
+
+
+def _restore(model: BaseAlgorithm, state: dict[str, Any]) -> None:
+    """Put the run state of a checkpoint back into the model and its env (last: the generators)."""
+    _, monitor, base = _layers(model.get_env())
+    base.set_state(state["env"])
+    if monitor is not None and state["monitor"] is not None:
+        for key, value in state["monitor"].items():
+            setattr(monitor, key, value)
+    model._last_obs = state["last_obs"]
+    if state["last_original_obs"] is not None:
+        model._last_original_obs = state["last_original_obs"]
+    model._last_episode_starts = state["last_episode_starts"]
+    model.ep_info_buffer = deque(state["episode_info"], maxlen=model._stats_window_size)
+    model.ep_success_buffer = deque(maxlen=model._stats_window_size)
+    rng = state["rng"]
+    torch.set_rng_state(rng["torch"])
+    np.random.set_state(rng["numpy"])
+    random.setstate(rng["python"])
+    model.action_space.np_random.bit_generator.state = rng["action_space"]
 
 
 # ---------------------------------------------------------------------------------------- training
@@ -235,13 +482,12 @@ def _wrap_normalize(venv: VecEnv, normalize: Any, gamma: float, training: bool) 
     kwargs.setdefault("gamma", gamma)
     if not training:
         kwargs["norm_reward"] = False
-    wrapped = VecNormalize(venv, training=training, **kwargs)
-    return wrapped
+    return VecNormalize(venv, training=training, **kwargs)
 
 
 def train(
-    algo: str,
-    scenario: str,
+    algo: str = "ppo",
+    scenario: str = "default",
     seed: int = 0,
     timesteps: int | None = None,
     n_envs: int | None = None,
@@ -249,7 +495,6 @@ def train(
     hyperparams: dict[str, Any] | None = None,
     hyperparams_file: str | Path | None = None,
     log_folder: str | Path = "logs",
-    vec_env: str = "dummy",
     resume: str | Path | None = None,
     progress_bar: bool = True,
     verbose: int = 0,
@@ -259,11 +504,21 @@ def train(
 ) -> Path:
     """Train (or resume) one run; returns its folder.
 
-    Arguments as the CLI's (see :func:`main`); ``callbacks`` are extra SB3 callbacks (after the checkpoint
-    and evaluation callbacks), ``args_record`` is written to ``args.yml``.
+    Arguments as the CLI's (see :func:`main`); ``callbacks`` are extra SB3 callbacks (after the run's own
+    evaluations and checkpoints), ``args_record`` is written to ``args.yml``.
+
+    Raises:
+        ValueError: an invalid hyperparameter or override (before any folder is made), or overrides given
+            with ``resume``.
+        FileNotFoundError: ``resume`` has no checkpoint that loads.
     """
     torch.set_num_threads(threads)
     if resume is not None:
+        given = {"n_envs": n_envs, "env_kwargs": env_kwargs, "hyperparams": hyperparams,
+                 "hyperparams_file": hyperparams_file}
+        refused = sorted(k for k, v in given.items() if v)
+        if refused:
+            raise ValueError(f"--resume continues a run as it was configured; it takes --timesteps only, got {refused}")
         run_dir = Path(resume)
         with open(run_dir / "config.yml", encoding="utf-8") as stream:
             config = yaml.safe_load(stream)
@@ -271,10 +526,7 @@ def train(
         resolved = config["hyperparams"]
         total = int(timesteps if timesteps is not None else config["n_timesteps"])
         config["n_timesteps"] = resolved["n_timesteps"] = total
-        vec_env = vec_env if vec_env != "dummy" else config.get("vec_env", "dummy")
     else:
-        if algo not in ALGOS:
-            raise ValueError(f"algo must be one of {sorted(ALGOS)}, got {algo!r}")
         resolved = load_hyperparams(algo, scenario, hyperparams_file, hyperparams)
         resolved["env_kwargs"] = _deep_merge(resolved.get("env_kwargs") or {}, env_kwargs or {})
         if n_envs is not None:
@@ -282,97 +534,91 @@ def train(
         resolved.setdefault("n_envs", 1)
         total = int(timesteps if timesteps is not None else resolved.get("n_timesteps", 100_000))
         resolved["n_timesteps"] = total
-        scenario_config = resolve_scenario(scenario, resolved["env_kwargs"])  # validates the overrides first
-        run_dir = next_run_dir(log_folder, algo, scenario)
-        config = {
-            "algo": algo, "scenario": scenario, "seed": seed, "n_timesteps": total, "vec_env": vec_env,
-            "n_vessels": scenario_config.n_vessels, "hyperparams": resolved,
-            "env_config": scenario_to_data(scenario_config), "versions": _versions(),
-        }
-        _dump(run_dir / "args.yml", args_record or {})
-    _dump(run_dir / "config.yml", config)
-
-    env_overrides = resolved.get("env_kwargs") or {}
-    n_copies = int(resolved["n_envs"])
-    kwargs = algo_kwargs(resolved)
+        run_dir = None
+    kwargs = validate_hyperparams(algo, resolved)
+    scenario_config = resolve_scenario(scenario, resolved["env_kwargs"])  # validates the overrides
     gamma = float(kwargs.get("gamma", 0.99))
-    transform = resolved.get("action_transform")
-    waypoint = resolved.get("waypoint")
-    venv = make_vec_env(scenario, env_overrides, n_copies, seed=seed, vec_env=vec_env, action_transform=transform,
-                        reward_transform=resolved.get("reward_transform"),  # the evaluation env keeps the env's reward
-                        waypoint=waypoint)
+    env_overrides = resolved.get("env_kwargs") or {}
+    venv = make_vec_env(scenario, env_overrides, int(resolved["n_envs"]), seed=seed)
     eval_seed = seed + EVAL_SEED_OFFSET
-    n_eval_copies = int(resolved.get("n_eval_envs", 1))
-    eval_env = make_vec_env(scenario, env_overrides, n_eval_copies, seed=eval_seed, vec_env="dummy",
-                            action_transform=transform, waypoint=waypoint)
-    if resolved.get("reward_transform") not in (None, "none"):
-        # same wrapper depth as the training env (SB3's sync_envs_normalization walks both), the env's own reward
-        eval_env = VecMonitor(RewardTransformVecEnv(eval_env.venv, "none", 1.0))
+    eval_env = make_vec_env(scenario, env_overrides, int(resolved.get("n_eval_envs", 1)), seed=eval_seed)
     algo_class = ALGOS[algo]
-    tensorboard_log = str(run_dir / "tb")
+    made_here = False
     try:
         if resume is not None:
-            model_path, vecnormalize_path, replay_path = last_checkpoint(run_dir)
-            if vecnormalize_path is not None:
-                venv = VecNormalize.load(str(vecnormalize_path), venv)
-                venv.training = True
-            elif resolved.get("normalize"):
-                raise FileNotFoundError(f"{run_dir} normalises but has no VecNormalize checkpoint beside {model_path.name}")
-            model = algo_class.load(str(model_path), env=venv, device="cpu", tensorboard_log=tensorboard_log)
-            if replay_path is not None and isinstance(model, OffPolicyAlgorithm):
-                model.load_replay_buffer(str(replay_path))
+            model, venv, state = _resume(algo_class, run_dir, venv)
         else:
             venv = _wrap_normalize(venv, resolved.get("normalize"), gamma, training=True)
-            model = algo_class(resolved.get("policy", "MlpPolicy"), venv, seed=seed, device="cpu",
-                               tensorboard_log=tensorboard_log, verbose=verbose, **kwargs)
+            model = algo_class(resolved.get("policy", "MlpPolicy"), venv, seed=seed, device="cpu", verbose=verbose,
+                               **kwargs)
+            state = None
+            run_dir = next_run_dir(log_folder, algo, scenario)
+            made_here = True
+            config = {
+                "algo": algo, "scenario": scenario, "seed": seed, "n_timesteps": total,
+                "n_vessels": scenario_config.n_vessels, "hyperparams": resolved,
+                "env_config": scenario_to_data(scenario_config), "versions": _versions(),
+            }
+            _dump(run_dir / "args.yml", args_record or {})
+        _dump(run_dir / "config.yml", config)
+        model.tensorboard_log = str(run_dir / "tb")
         if isinstance(venv, VecNormalize):
             eval_env = _wrap_normalize(eval_env, resolved.get("normalize"), gamma, training=False)
-        rows = venv.num_envs
-        callback_list = [
-            CheckpointCallback(
-                save_freq=max(int(resolved.get("save_freq", 50_000)) // rows, 1),
-                save_path=str(run_dir / "checkpoints"), name_prefix=CHECKPOINT_PREFIX,
-                save_vecnormalize=True, save_replay_buffer=isinstance(model, OffPolicyAlgorithm),
-            ),
-            ReseededEvalCallback(
-                eval_env, eval_seed=eval_seed, best_model_save_path=str(run_dir), log_path=str(run_dir),
-                eval_freq=max(int(resolved.get("eval_freq", 25_000)) // rows, 1),
-                n_eval_episodes=eval_env.num_envs, deterministic=True,  # one episode per row = per vessel per copy
-                verbose=verbose,
-            ),
-            *callbacks,
-        ]
+        keeper = RunKeeper(run_dir, eval_env, eval_seed, int(resolved.get("eval_freq", 25_000)),
+                           int(resolved.get("save_freq", 50_000)))
+        if state is not None:
+            keeper.restore(state["keeper"])
+            keeper.pending_log = state["log"]
+            _restore(model, state)
         remaining = total - model.num_timesteps
+        if remaining <= 0:
+            raise ValueError(f"{run_dir} is at {model.num_timesteps} agent-steps already; give a larger --timesteps")
         start = time.perf_counter()
-        if remaining > 0:
-            model.learn(total_timesteps=remaining, callback=CallbackList(callback_list), progress_bar=progress_bar,
-                        reset_num_timesteps=resume is None, tb_log_name=algo.upper())
+        model.learn(total_timesteps=remaining, callback=CallbackList([keeper, *callbacks]), progress_bar=progress_bar,
+                    reset_num_timesteps=resume is None, tb_log_name=algo.upper())
         elapsed = time.perf_counter() - start
-        model.save(str(run_dir / "model.zip"))
-        steps = model.num_timesteps
-        model.save(str(run_dir / "checkpoints" / f"{CHECKPOINT_PREFIX}_{steps}_steps.zip"))
+        keeper.init_callback(model)
+        keeper.keep(final=True)
+        made_here = False  # it has a checkpoint now: a later failure leaves a resumable run
+        _save_model(model, run_dir / "model.zip")
         if isinstance(venv, VecNormalize):
-            venv.save(str(run_dir / "vecnormalize.pkl"))
-            venv.save(str(run_dir / "checkpoints" / f"{CHECKPOINT_PREFIX}_vecnormalize_{steps}_steps.pkl"))
-        if isinstance(model, OffPolicyAlgorithm):
-            model.save_replay_buffer(str(run_dir / "checkpoints" / f"{CHECKPOINT_PREFIX}_replay_buffer_{steps}_steps.pkl"))
-        timing = {"agent_steps": int(steps), "seconds_this_session": round(elapsed, 1),
-                  "agent_steps_per_s_this_session": round(max(remaining, 0) / elapsed, 1) if elapsed > 0 else None}
-        history = config.setdefault("training_sessions", [])
-        history.append(timing)
+            _replace_into(run_dir / "vecnormalize.pkl", lambda temporary: venv.save(str(temporary)))
+        timing = {"agent_steps": int(model.num_timesteps), "seconds_this_session": round(elapsed, 1),
+                  "agent_steps_per_s_this_session": round(remaining / elapsed, 1) if elapsed > 0 else None}
+        config.setdefault("training_sessions", []).append(timing)
         _dump(run_dir / "config.yml", config)
+    except BaseException:
+        if made_here and run_dir is not None and not checkpoints(run_dir):
+            shutil.rmtree(run_dir, ignore_errors=True)  # nothing to resume: leave no orphan folder
+        raise
     finally:
         venv.close()
         eval_env.close()
     return run_dir
 
 
+def _resume(algo_class: type[BaseAlgorithm], run_dir: Path, venv: VecEnv) -> tuple[BaseAlgorithm, VecEnv, dict]:
+    """The newest checkpoint of ``run_dir`` that loads (older ones are tried when it does not)."""
+    problems = []
+    for folder in checkpoints(run_dir):
+        try:
+            model, wrapped, state = _load_checkpoint(algo_class, folder, venv, str(run_dir / "tb"))
+        except Exception as error:  # a truncated or corrupt checkpoint: fall back to the one before it
+            problems.append(f"{folder.name}: {type(error).__name__}: {error}")
+            warnings.warn(f"checkpoint {folder} does not load ({error}); trying the one before it", stacklevel=2)
+            continue
+        if (run_dir / "tb").is_dir():
+            _truncate_tensorboard(run_dir / "tb", state["num_timesteps"])
+        return model, wrapped, state
+    raise FileNotFoundError(f"no checkpoint in {run_dir / 'checkpoints'} loads: {problems or 'none found'}")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="python -m training.train", description=__doc__.split("\n\n")[0],
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--algo", choices=sorted(ALGOS), default="ppo")
-    parser.add_argument("--scenario", default="default", help="a flowcov_env preset (default: %(default)s)")
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--algo", choices=sorted(ALGOS), default=None, help="(default: ppo)")
+    parser.add_argument("--scenario", default=None, help="a flowcov_env preset (default: default)")
+    parser.add_argument("--seed", type=int, default=None, help="(default: 0)")
     parser.add_argument("--timesteps", "-n", type=int, default=None, help="agent-steps (default: the YAML's n_timesteps)")
     parser.add_argument("--n-envs", type=int, default=None, help="env copies (rows = copies × vessels; default: the YAML's)")
     parser.add_argument("--env-kwargs", nargs="*", default=[], metavar="KEY=VALUE",
@@ -381,10 +627,8 @@ def build_parser() -> argparse.ArgumentParser:
                         help="hyperparameter overrides, values parsed by yaml.safe_load")
     parser.add_argument("--hyperparams-file", default=None, help="YAML file instead of training/hyperparams/<algo>.yml")
     parser.add_argument("--log-folder", "-f", default="logs", help="root of the run folders (default: %(default)s)")
-    parser.add_argument("--vec-env", choices=VEC_ENV_KINDS, default="dummy",
-                        help="dummy: copies in-process; subproc: one process per copy; batched: flowcov_env.sb3_vec_env "
-                             + ("(available)" if batched_available() else "(not installed yet)"))
-    parser.add_argument("--resume", default=None, metavar="RUN_DIR", help="continue a run from its last checkpoint")
+    parser.add_argument("--resume", default=None, metavar="RUN_DIR",
+                        help="continue a run from its newest checkpoint (takes --timesteps only)")
     parser.add_argument("--no-progress-bar", dest="progress_bar", action="store_false")
     parser.add_argument("--threads", type=int, default=1, help="torch threads (default: %(default)s)")
     parser.add_argument("--verbose", "-v", type=int, default=0)
@@ -392,13 +636,23 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> Path:
-    args = build_parser().parse_args(argv)
-    run_dir = train(
-        algo=args.algo, scenario=args.scenario, seed=args.seed, timesteps=args.timesteps, n_envs=args.n_envs,
-        env_kwargs=parse_key_values(args.env_kwargs), hyperparams=parse_key_values(args.hyperparams),
-        hyperparams_file=args.hyperparams_file, log_folder=args.log_folder, vec_env=args.vec_env, resume=args.resume,
-        progress_bar=args.progress_bar, verbose=args.verbose, threads=args.threads, args_record=vars(args),
-    )
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.resume is not None:
+        refused = [flag for flag, value in (("--algo", args.algo), ("--scenario", args.scenario),
+                                            ("--seed", args.seed)) if value is not None]
+        if refused:
+            parser.error(f"--resume continues a run as it was configured; it does not take {refused}")
+    try:
+        run_dir = train(
+            algo=args.algo or "ppo", scenario=args.scenario or "default", seed=0 if args.seed is None else args.seed,
+            timesteps=args.timesteps, n_envs=args.n_envs, env_kwargs=parse_key_values(args.env_kwargs),
+            hyperparams=parse_key_values(args.hyperparams), hyperparams_file=args.hyperparams_file,
+            log_folder=args.log_folder, resume=args.resume, progress_bar=args.progress_bar, verbose=args.verbose,
+            threads=args.threads, args_record=vars(args),
+        )
+    except ValueError as error:
+        parser.error(str(error))
     print(f"run folder: {run_dir}")
     return run_dir
 

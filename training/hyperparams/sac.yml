@@ -4,15 +4,16 @@
 #
 # One VecEnv step adds n_vessels × n_envs transitions, so train_freq: 1 with gradient_steps: 2 is a replay
 # ratio of 2 / 8 gradient steps per transition (SAC's usual 1 would be 4× slower per agent-step on 2 cores).
-# action_mode / grid_cells: see ppo.yml.
+# env_kwargs: see ppo.yml.
 
 defaults:
   policy: MlpPolicy
   n_envs: 1
   n_timesteps: 200000
   env_kwargs:
-    action_mode: velocity
+    action_mode: waypoint
     grid_cells: 32
+    boundary_penalty_shape: saturating
   normalize: false
   eval_freq: 25000
   n_eval_envs: 1
@@ -33,6 +34,8 @@ defaults:
 still_water: {}
 
 default: {}
+
+strong_current: {}
 
 gauss_markov: {}
 
