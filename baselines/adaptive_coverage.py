@@ -96,17 +96,30 @@ def _cybership_config() -> AdaptiveCoverageConfig:
     # the paper's km, with the region's length unit L = side/10 = 6 m (γ·L², c_F/L³), ξ = 1.
     length_unit = 6.0
     return AdaptiveCoverageConfig(
-        guidance=GuidanceConfig(k1=0.1, k2=0.3, k3=1.3 * length_unit, speed_max=1.0, yaw_rate_max=0.5,
-                                arrival_radius=1.0, departure_radius=2.5, station_gain=0.1, station_speed_max=0.3,
-                                hold_speed=0.02, turn_slowdown=True),
+        guidance=GuidanceConfig(
+            k1=0.1,
+            k2=0.3,
+            k3=1.3 * length_unit,
+            speed_max=1.0,
+            yaw_rate_max=0.5,
+            arrival_radius=1.0,
+            departure_radius=2.5,
+            station_gain=0.1,
+            station_speed_max=0.3,
+            hold_speed=0.02,
+            turn_slowdown=True,
+        ),
         estimator=EstimatorConfig(gamma=3000.0, xi=1.0, f_gain=1.0, zeta=0.0, a_min=0.02).rescaled(length_unit),
         backstepping=BacksteppingConfig(
-            k4=2.0, k5=2.0,
+            k4=2.0,
+            k5=2.0,
             gamma=(100.0, 200.0, 20.0, 3.0, 0.2, 1.0),
             theta_initial=(0.0,) * 6,
             theta_lower=(0.0, 0.0, -100.0, 0.0, 0.0, 0.0),
             theta_upper=(100.0, 100.0, 100.0, 10.0, 5.0, 10.0),
-            beta_weight=1.0, derivative_time_constant=1.0, alpha_dot_max=(0.2, 1.0),
+            beta_weight=1.0,
+            derivative_time_constant=1.0,
+            alpha_dot_max=(0.2, 1.0),
         ),
         notes="CyberShip II gains designed for the 1 s decision period; estimator = paper's, rescaled to L = 6 m",
     )
@@ -132,17 +145,31 @@ def _zuo2016_config() -> AdaptiveCoverageConfig:
     length_unit = 1000.0
     nominal = np.array([13209.6, 17305.6, 4096.0, 90439.7, 130.3, 21792.5])
     return AdaptiveCoverageConfig(
-        guidance=GuidanceConfig(k1=0.4, k2=0.8, k3=1.3 * length_unit, speed_max=3.0, yaw_rate_max=0.2,
-                                arrival_radius=60.0, departure_radius=150.0, station_gain=0.01, station_speed_max=0.5,
-                                hold_speed=0.05, turn_slowdown=True, lateral_accel_max=0.1),
+        guidance=GuidanceConfig(
+            k1=0.4,
+            k2=0.8,
+            k3=1.3 * length_unit,
+            speed_max=3.0,
+            yaw_rate_max=0.2,
+            arrival_radius=60.0,
+            departure_radius=150.0,
+            station_gain=0.01,
+            station_speed_max=0.5,
+            hold_speed=0.05,
+            turn_slowdown=True,
+            lateral_accel_max=0.1,
+        ),
         estimator=EstimatorConfig(gamma=3000.0, xi=1.0, f_gain=1.0, zeta=0.0, a_min=0.02).rescaled(length_unit),
         backstepping=BacksteppingConfig(
-            k4=1000.0, k5=1.2e5,
+            k4=1000.0,
+            k5=1.2e5,
             gamma=(10.0, 20.0, 30.0, 1.3, 3.5, 3.6),
             theta_initial=(0.0,) * 6,
             theta_lower=(0.0, 0.0, -3 * nominal[2], 0.0, 0.0, 0.0),
             theta_upper=tuple(float(x) for x in 3 * nominal),
-            beta_weight=1.0, derivative_time_constant=2.0, alpha_dot_max=(0.2, 0.2),
+            beta_weight=1.0,
+            derivative_time_constant=2.0,
+            alpha_dot_max=(0.2, 0.2),
         ),
         notes="the paper's §5 gains, rescaled from its km to m where units demand; k5 scaled to the hull",
     )
@@ -160,7 +187,8 @@ def _cybership_current_config() -> AdaptiveCoverageConfig:
     return dataclasses.replace(
         still.replace(guidance={"k1": 0.3, "station_gain": 0.5, "station_speed_max": 0.5}),
         notes="CyberShip II gains for a current: stiffer station keeping (k_s = 0.5/s, k1 = 0.3/s); estimator "
-              "and backstepping as in still water")
+        "and backstepping as in still water",
+    )
 
 
 #: Presets per scenario name; other scenarios get one by whether they have a current (:func:`preset_for`).
@@ -174,7 +202,8 @@ PRESETS: dict[str, AdaptiveCoverageConfig] = {
 
 def preset_for(scenario: str | ScenarioConfig) -> AdaptiveCoverageConfig:
     """The preset of a scenario by name; a config of another name gets the CyberShip preset for a current
-    (``default``'s) unless its current is zero (``still_water``'s), and a bare unknown name ``default``'s."""
+    (``default``'s) unless its current is zero (``still_water``'s), and a bare unknown name ``default``'s.
+    """
     if isinstance(scenario, str):
         return PRESETS.get(scenario, PRESETS["default"])
     if scenario.name in PRESETS:
@@ -213,7 +242,9 @@ class EstimatedCentroids:
         self._points = env.grid.points
         self._metric = env.config.metric
         self._grid_kernels = gaussian_kernels(self._points, self._centres, self._sigmas)  # (C, m)
-        self._kernel_moments = (self._grid_kernels[:, :, None] * self._points[:, None, :]).reshape(len(self._points), -1)
+        self._kernel_moments = (self._grid_kernels[:, :, None] * self._points[:, None, :]).reshape(
+            len(self._points), -1
+        )
         self.n_vessels = env.config.n_vessels
         self.estimator = DensityEstimator(self.config, self.n_vessels, self._centres.shape[0])
         self.view = None
@@ -234,8 +265,9 @@ class EstimatedCentroids:
         view = local_partition(positions, current, self._metric, self._grid, self.estimated_density())
         # F_i from the cell and the estimate before this update: ∫_{V_i} K(q)(q − p_i)ᵀ dq, as two products
         cell = view.own_mask * self._grid.cell_area  # (n, C)
-        first_moment = (cell @ self._kernel_moments).reshape(-1, self._centres.shape[0], 2) \
-            - (cell @ self._grid_kernels)[:, :, None] * position[:, None, :]
+        first_moment = (cell @ self._kernel_moments).reshape(-1, self._centres.shape[0], 2) - (
+            cell @ self._grid_kernels
+        )[:, :, None] * position[:, None, :]
         f_matrix = estimator.f_matrix(first_moment, view.mass)
         # neighbours: boundary weights in the view, identities by the broadcast positions
         lengths = boundary_weights(view.stats.labels, self._grid, self.n_vessels)[:, 1:]  # (n, n−1)
@@ -274,8 +306,14 @@ class CoverageController:
         information: what it uses, for tables.
     """
 
-    def __init__(self, env: Any, config: AdaptiveCoverageConfig | None = None, source: TargetSource | None = None,
-                 name: str = "adaptive", information: str = "") -> None:
+    def __init__(
+        self,
+        env: Any,
+        config: AdaptiveCoverageConfig | None = None,
+        source: TargetSource | None = None,
+        name: str = "adaptive",
+        information: str = "",
+    ) -> None:
         if env.config.action_mode != "thrust":
             raise ValueError("the coverage controller outputs thrust and torque: use action_mode='thrust'")
         self.env = env
@@ -313,8 +351,17 @@ class CoverageController:
         # spacing, which never moves a true centroid: it is a weighted mean of grid points)
         target = np.clip(target, self._target_box[0], self._target_box[1])
         heading, body = parts["heading"], parts["body_velocity"]
-        out = guidance(self.config.guidance, parts["position"], heading, body[:, 1], parts["current"], target,
-                       density_error, self._mode, surge=body[:, 0])
+        out = guidance(
+            self.config.guidance,
+            parts["position"],
+            heading,
+            body[:, 1],
+            parts["current"],
+            target,
+            density_error,
+            self._mode,
+            surge=body[:, 0],
+        )
         self._mode = out.mode
         alpha_dot = self.low_level.filter_derivative(out.alpha, out.mode, self._dt)
         tau = self.low_level.step(body, out.alpha, alpha_dot, out.heading_error, out.cross_term, self._dt)
@@ -363,9 +410,14 @@ class AdaptiveCoveragePolicy(CoverageController):
 def known_parameter_config(config: AdaptiveCoverageConfig, env: Any) -> AdaptiveCoverageConfig:
     """The same gains with Θ̂ fixed at the vessel's nominal parameters (no adaptation)."""
     theta = tuple(float(x) for x in theta_of(env.config.vessel.coefficients))
-    return config.replace(backstepping={"theta_initial": theta, "adapt": False,
-                                        "theta_lower": tuple(min(a, b) for a, b in zip(theta, config.backstepping.theta_lower)),
-                                        "theta_upper": tuple(max(a, b) for a, b in zip(theta, config.backstepping.theta_upper))})
+    return config.replace(
+        backstepping={
+            "theta_initial": theta,
+            "adapt": False,
+            "theta_lower": tuple(min(a, b) for a, b in zip(theta, config.backstepping.theta_lower, strict=True)),
+            "theta_upper": tuple(max(a, b) for a, b in zip(theta, config.backstepping.theta_upper, strict=True)),
+        }
+    )
 
 
 del math

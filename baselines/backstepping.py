@@ -84,25 +84,36 @@ class BacksteppingConfig:
     def __post_init__(self) -> None:
         for name in ("gamma", "theta_initial", "theta_lower", "theta_upper"):
             if len(getattr(self, name)) != 6:
-                raise ValueError(f"BacksteppingConfig.{name} needs 6 values ({THETA_NAMES}), got {getattr(self, name)!r}")
+                raise ValueError(
+                    f"BacksteppingConfig.{name} needs 6 values ({THETA_NAMES}), got {getattr(self, name)!r}"
+                )
         if min(self.gamma) < 0:
             raise ValueError(f"BacksteppingConfig.gamma must be ≥ 0, got {self.gamma!r}")
         if not (self.k4 > 0 and self.k5 > 0 and self.beta_weight >= 0 and self.derivative_time_constant >= 0):
             raise ValueError("BacksteppingConfig needs k4, k5 > 0, beta_weight ≥ 0, derivative_time_constant ≥ 0")
-        if any(lo > hi for lo, hi in zip(self.theta_lower, self.theta_upper)):
+        if any(lo > hi for lo, hi in zip(self.theta_lower, self.theta_upper, strict=True)):
             raise ValueError("BacksteppingConfig.theta_lower must be ≤ theta_upper")
 
 
-def lyapunov(beta: FloatArray, z: FloatArray, theta_error: FloatArray, mass: FloatArray, config: BacksteppingConfig,
-             ) -> FloatArray:
+def lyapunov(
+    beta: FloatArray,
+    z: FloatArray,
+    theta_error: FloatArray,
+    mass: FloatArray,
+    config: BacksteppingConfig,
+) -> FloatArray:
     """V = ½c_ββ² + ½m_u z₁² + ½m_r z₂² + ½Θ̃ᵀΓ⁻¹Θ̃ (adapted entries only), for tests and diagnostics.
 
     ``mass`` is (..., 2) (m_u, m_r) of the true vessel; ``theta_error`` (..., 6) is Θ − Θ̂.
     """
     gamma = np.asarray(config.gamma, dtype=np.float64)
     inverse = np.where(gamma > 0, 1.0 / np.where(gamma > 0, gamma, 1.0), 0.0)
-    return (0.5 * config.beta_weight * beta**2 + 0.5 * mass[..., 0] * z[..., 0] ** 2 + 0.5 * mass[..., 1] * z[..., 1] ** 2
-            + 0.5 * np.sum(inverse * theta_error**2, axis=-1))
+    return (
+        0.5 * config.beta_weight * beta**2
+        + 0.5 * mass[..., 0] * z[..., 0] ** 2
+        + 0.5 * mass[..., 1] * z[..., 1] ** 2
+        + 0.5 * np.sum(inverse * theta_error**2, axis=-1)
+    )
 
 
 @dataclass
@@ -142,8 +153,9 @@ class AdaptiveBackstepping:
             a = config.derivative_time_constant / (config.derivative_time_constant + dt)
             filtered = a * self.alpha_dot + (1.0 - a) * raw
             switched = (mode != self._previous_mode)[:, None]
-            self.alpha_dot = np.where(switched, 0.0, np.clip(filtered, -np.asarray(config.alpha_dot_max),
-                                                             np.asarray(config.alpha_dot_max)))
+            self.alpha_dot = np.where(
+                switched, 0.0, np.clip(filtered, -np.asarray(config.alpha_dot_max), np.asarray(config.alpha_dot_max))
+            )
         self._previous_alpha = alpha.copy()
         self._previous_mode = mode.copy()
         return self.alpha_dot

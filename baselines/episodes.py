@@ -89,8 +89,15 @@ def _estimated_masses(policy: Any, env: FlowCoverageEnv, labels: NDArray[np.int6
 PolicySource = str | Callable[[FlowCoverageEnv], Policy]
 
 
-def run_episode(scenario: str, overrides: dict[str, Any], policy_name: PolicySource, seed: int, full: bool = False,
-                frame_every: int = 0, label: str | None = None) -> EpisodeRecord:
+def run_episode(
+    scenario: str,
+    overrides: dict[str, Any],
+    policy_name: PolicySource,
+    seed: int,
+    full: bool = False,
+    frame_every: int = 0,
+    label: str | None = None,
+) -> EpisodeRecord:
     """One seeded episode; ``full`` also keeps the per-step detail for the figures (and snapshots every
     ``frame_every`` steps for the animation).
 
@@ -107,8 +114,23 @@ def run_episode(scenario: str, overrides: dict[str, Any], policy_name: PolicySou
     policy.reset(seed)
     n = env.config.n_vessels
     centres, sigmas, _ = env.kernel_parameters
-    rows: dict[str, list[Any]] = {k: [] for k in ("time", "cost", "current", "distance", "beta", "mass", "theta",
-                                                  "tracks", "headings", "inputs", "target_e", "z")}
+    rows: dict[str, list[Any]] = {
+        k: []
+        for k in (
+            "time",
+            "cost",
+            "current",
+            "distance",
+            "beta",
+            "mass",
+            "theta",
+            "tracks",
+            "headings",
+            "inputs",
+            "target_e",
+            "z",
+        )
+    }
     snapshots: list[dict[str, Any]] = []
     failure, failed = "", False
 
@@ -121,7 +143,9 @@ def run_episode(scenario: str, overrides: dict[str, Any], policy_name: PolicySou
         rows["distance"].append(np.linalg.norm(stats.centroids - eta[:, :2], axis=-1))
         rows["beta"].append(diagnostics.get("heading_error", np.full(n, np.nan)))
         estimated = _estimated_masses(policy, env, stats.labels)
-        rows["mass"].append(np.full(n, np.nan) if estimated is None else (estimated - stats.masses) / np.maximum(stats.masses, 1e-300))
+        rows["mass"].append(
+            np.full(n, np.nan) if estimated is None else (estimated - stats.masses) / np.maximum(stats.masses, 1e-300)
+        )
         rows["theta"].append(diagnostics.get("theta_hat"))
         if full:
             rows["tracks"].append(eta[:, :2].copy())
@@ -131,10 +155,18 @@ def run_episode(scenario: str, overrides: dict[str, Any], policy_name: PolicySou
             rows["z"].append(diagnostics.get("z", np.full((n, 2), np.nan)))
             k = len(rows["time"]) - 1
             if frame_every and (k % frame_every == 0 or not env.agents):
-                snapshots.append({"time": env.time, "positions": eta[:, :2].copy(), "headings": eta[:, 2].copy(),
-                                  "labels": stats.labels.copy(), "centroids": stats.centroids.copy(),
-                                  "current": rows["current"][-1].copy(), "cost": rows["cost"][-1],
-                                  "tracks_upto": k})
+                snapshots.append(
+                    {
+                        "time": env.time,
+                        "positions": eta[:, :2].copy(),
+                        "headings": eta[:, 2].copy(),
+                        "labels": stats.labels.copy(),
+                        "centroids": stats.centroids.copy(),
+                        "current": rows["current"][-1].copy(),
+                        "cost": rows["cost"][-1],
+                        "tracks_upto": k,
+                    }
+                )
 
     diagnostics: dict[str, Any] = {}
     record(diagnostics)
@@ -157,25 +189,42 @@ def run_episode(scenario: str, overrides: dict[str, Any], policy_name: PolicySou
     if any(t is not None for t in theta_rows):
         theta = np.stack([np.full((n, 6), np.nan) if t is None else t for t in theta_rows])
     result = EpisodeRecord(
-        scenario=scenario, policy=policy_name, information=policy.information, seed=seed,
-        times=np.asarray(rows["time"]), cost=np.asarray(rows["cost"]), current=np.asarray(rows["current"]),
-        final_positions=env.vessel_states[0][:, :2], effort=env.control_effort,
-        true_distance=np.asarray(rows["distance"]), heading_error=np.asarray(rows["beta"], dtype=np.float64),
-        mass_error=np.asarray(rows["mass"]), theta_hat=theta, theta_true=theta_of(np.broadcast_to(env.config.vessel.coefficients, (n, 6))),
+        scenario=scenario,
+        policy=policy_name,
+        information=policy.information,
+        seed=seed,
+        times=np.asarray(rows["time"]),
+        cost=np.asarray(rows["cost"]),
+        current=np.asarray(rows["current"]),
+        final_positions=env.vessel_states[0][:, :2],
+        effort=env.control_effort,
+        true_distance=np.asarray(rows["distance"]),
+        heading_error=np.asarray(rows["beta"], dtype=np.float64),
+        mass_error=np.asarray(rows["mass"]),
+        theta_hat=theta,
+        theta_true=theta_of(np.broadcast_to(env.config.vessel.coefficients, (n, 6))),
         density_grid=env.density_grid.copy(),
-        failed=failed, failure=failure,
+        failed=failed,
+        failure=failure,
     )
     if full:
         stats = env.partition_statistics()
         extra: dict[str, Any] = {
-            "tracks": np.asarray(rows["tracks"]), "headings": np.asarray(rows["headings"]),
-            "inputs": np.asarray(rows["inputs"]), "target_distance": np.asarray(rows["target_e"], dtype=np.float64),
+            "tracks": np.asarray(rows["tracks"]),
+            "headings": np.asarray(rows["headings"]),
+            "inputs": np.asarray(rows["inputs"]),
+            "target_distance": np.asarray(rows["target_e"], dtype=np.float64),
             "z": np.asarray(rows["z"], dtype=np.float64),
-            "first_labels": first_labels, "final_labels": stats.labels.copy(), "final_centroids": stats.centroids.copy(),
-            "density_grid": env.density_grid.copy(), "region": env.region,
-            "grid_shape": (env.grid.cells_x, env.grid.cells_y), "snapshots": snapshots,
+            "first_labels": first_labels,
+            "final_labels": stats.labels.copy(),
+            "final_centroids": stats.centroids.copy(),
+            "density_grid": env.density_grid.copy(),
+            "region": env.region,
+            "grid_shape": (env.grid.cells_x, env.grid.cells_y),
+            "snapshots": snapshots,
             "limits": (env.config.vessel.thrust_max, env.config.vessel.torque_max),
-            "kernel_centres": np.asarray(centres), "kernel_sigmas": np.asarray(sigmas),
+            "kernel_centres": np.asarray(centres),
+            "kernel_sigmas": np.asarray(sigmas),
         }
         if isinstance(policy, CoverageController) and isinstance(policy.source, EstimatedCentroids):
             extra["estimated_density"] = policy.source.estimated_density()

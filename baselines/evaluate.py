@@ -1,7 +1,8 @@
 """Evaluate the baselines on a scenario over a set of seeds: table, the paper's figures, an animation.
 
     python -m baselines.evaluate --scenario default --seeds 6 --out outputs/default
-    python -m baselines.evaluate --scenario still_water --seeds 20 --restarts 16 --reference-samples 5 --iterations 100 \
+    python -m baselines.evaluate --scenario still_water --seeds 20 --restarts 16 --reference-samples 5 \
+        --iterations 100 \
         --policies adaptive,lloyd_estimate,lloyd_clairvoyant,drift,random --out outputs/still_water
     python -m baselines.evaluate --scenario zuo2016 --seeds 1 --restarts 6 --iterations 60 --frame-every 40 \
         --policies adaptive,adaptive_descent,lloyd_clairvoyant,drift --out outputs/zuo2016
@@ -68,8 +69,21 @@ from numpy.typing import NDArray
 
 FloatArray = NDArray[np.float64]
 
-__all__ = ["EVALUATION_OVERRIDES", "TABLE_COLUMNS", "SCORE_BASELINES", "Contender", "References", "main", "evaluate",
-           "score_policies", "Evaluation", "collect_records", "solve_references", "score_records", "summarise"]
+__all__ = [
+    "EVALUATION_OVERRIDES",
+    "TABLE_COLUMNS",
+    "SCORE_BASELINES",
+    "Contender",
+    "References",
+    "main",
+    "evaluate",
+    "score_policies",
+    "Evaluation",
+    "collect_records",
+    "solve_references",
+    "score_records",
+    "summarise",
+]
 
 #: Baselines run beside scored policies by default.
 SCORE_BASELINES = ("adaptive", "adaptive_descent", "lloyd_estimate", "lloyd_clairvoyant", "drift", "random")
@@ -80,22 +94,43 @@ EVALUATION_OVERRIDES: dict[str, dict[str, Any]] = {
 }
 OVERRIDE_REASONS = {
     "zuo2016": "the preset's 10 s decision period is longer than the hull's yaw time constant (4.2 s) and "
-               "1/k₂ = 1.25 s of the paper's gains; the controller needs Δ ≤ 1 s (RK4 step 1 s kept); "
-               "2000 decisions = 2000 s. ASV_10M keeps only CyberShip II's linear sway damping (0.86 kg/s at "
-               "model scale, d_v/m_v = 0.009/s) and drops its dominant quadratic term (Y_|v|v ≈ −36 kg/m): a "
-               "turn at speed then builds a sway lasting ~110 s whose Munk moment m_uv·u·v exceeds the torque "
-               "bound, and no controller can steer; d_v = 6700 kg/s is that quadratic term linearised at "
-               "|v| = 1 m/s (model scale) and Froude-scaled (×8^2.5)",
+    "1/k₂ = 1.25 s of the paper's gains; the controller needs Δ ≤ 1 s (RK4 step 1 s kept); "
+    "2000 decisions = 2000 s. ASV_10M keeps only CyberShip II's linear sway damping (0.86 kg/s at "
+    "model scale, d_v/m_v = 0.009/s) and drops its dominant quadratic term (Y_|v|v ≈ −36 kg/m): a "
+    "turn at speed then builds a sway lasting ~110 s whose Munk moment m_uv·u·v exceeds the torque "
+    "bound, and no controller can steer; d_v = 6700 kg/s is that quadratic term linearised at "
+    "|v| = 1 m/s (model scale) and Froude-scaled (×8^2.5)",
 }
 
 TABLE_COLUMNS = (
-    "policy", "n_seeds", "final_H_over_HCVT_mean", "final_H_over_HCVT_lo", "final_H_over_HCVT_hi",
-    "final_H_over_HCVT_median", "final_H_over_Hstar_mean", "integrated_H_over_HCVT_s_mean",
-    "integrated_H_over_HCVT_s_lo", "integrated_H_over_HCVT_s_hi", "t_within_5pct_s_mean", "t_within_5pct_s_lo",
-    "t_within_5pct_s_hi", "t_within_5pct_reached", "effort_s_mean", "effort_s_lo", "effort_s_hi",
-    "final_e_m_mean", "final_e_m_lo", "final_e_m_hi", "final_abs_beta_rad_mean", "final_abs_beta_rad_lo",
-    "final_abs_beta_rad_hi", "final_mass_error_pct_mean", "final_mass_error_pct_lo", "final_mass_error_pct_hi",
-    "failures", "information",
+    "policy",
+    "n_seeds",
+    "final_H_over_HCVT_mean",
+    "final_H_over_HCVT_lo",
+    "final_H_over_HCVT_hi",
+    "final_H_over_HCVT_median",
+    "final_H_over_Hstar_mean",
+    "integrated_H_over_HCVT_s_mean",
+    "integrated_H_over_HCVT_s_lo",
+    "integrated_H_over_HCVT_s_hi",
+    "t_within_5pct_s_mean",
+    "t_within_5pct_s_lo",
+    "t_within_5pct_s_hi",
+    "t_within_5pct_reached",
+    "effort_s_mean",
+    "effort_s_lo",
+    "effort_s_hi",
+    "final_e_m_mean",
+    "final_e_m_lo",
+    "final_e_m_hi",
+    "final_abs_beta_rad_mean",
+    "final_abs_beta_rad_lo",
+    "final_abs_beta_rad_hi",
+    "final_mass_error_pct_mean",
+    "final_mass_error_pct_lo",
+    "final_mass_error_pct_hi",
+    "failures",
+    "information",
 )
 
 
@@ -114,8 +149,9 @@ def _interval(values: FloatArray) -> tuple[float, float, float]:
     return mean, mean - half, mean + half
 
 
-def episode_metrics(record: Any, reference_times: FloatArray, reference_costs: FloatArray,
-                    refined_final: float) -> dict[str, float]:
+def episode_metrics(
+    record: Any, reference_times: FloatArray, reference_costs: FloatArray, refined_final: float
+) -> dict[str, float]:
     """The per-episode numbers of the table (see the module docstring)."""
     times, cost = record.times, record.cost
     h_cvt = np.interp(times, reference_times, reference_costs)
@@ -135,23 +171,32 @@ def episode_metrics(record: Any, reference_times: FloatArray, reference_costs: F
         "effort": float(np.mean(record.effort)),
         "final_e": float(np.mean(record.true_distance[-1])),
         "final_beta": float(np.mean(np.abs(beta))) if np.all(np.isfinite(beta)) else math.nan,
-        "final_mass_error": float(100 * np.mean(np.abs(record.mass_error[-1]))) if np.all(np.isfinite(record.mass_error[-1])) else math.nan,
+        "final_mass_error": float(100 * np.mean(np.abs(record.mass_error[-1])))
+        if np.all(np.isfinite(record.mass_error[-1]))
+        else math.nan,
     }
 
 
-def summarise(metrics: dict[str, list[dict[str, float]]], information: dict[str, str], failures: dict[str, int]
-              ) -> list[dict[str, Any]]:
+def summarise(
+    metrics: dict[str, list[dict[str, float]]], information: dict[str, str], failures: dict[str, int]
+) -> list[dict[str, Any]]:
     """One table row per policy from the per-episode metrics."""
     rows = []
     for policy, episodes in metrics.items():
         row: dict[str, Any] = {"policy": policy, "n_seeds": len(episodes)}
 
-        def column(name: str) -> FloatArray:
+        def column(name: str, episodes: list[dict[str, float]] = episodes) -> FloatArray:
             return np.array([e[name] for e in episodes], dtype=np.float64)
 
-        for key, name in (("final_H_over_HCVT", "final_ratio"), ("integrated_H_over_HCVT_s", "integrated_ratio"),
-                          ("t_within_5pct_s", "settle_time"), ("effort_s", "effort"), ("final_e_m", "final_e"),
-                          ("final_abs_beta_rad", "final_beta"), ("final_mass_error_pct", "final_mass_error")):
+        for key, name in (
+            ("final_H_over_HCVT", "final_ratio"),
+            ("integrated_H_over_HCVT_s", "integrated_ratio"),
+            ("t_within_5pct_s", "settle_time"),
+            ("effort_s", "effort"),
+            ("final_e_m", "final_e"),
+            ("final_abs_beta_rad", "final_beta"),
+            ("final_mass_error_pct", "final_mass_error"),
+        ):
             mean, lo, hi = _interval(column(name))
             row[f"{key}_mean"], row[f"{key}_lo"], row[f"{key}_hi"] = mean, lo, hi
         final = column("final_ratio")
@@ -179,12 +224,16 @@ def write_tables(rows: list[dict[str, Any]], out: Path, header: str) -> None:
         writer.writeheader()
         for row in rows:
             writer.writerow({k: row[k] for k in TABLE_COLUMNS})
-    lines = [header, "",
-             "| policy | final H/H_CVT (mean [95 % CI]) | median | final H/H* | ∫H/H_CVT dt (s) | t₅ % (s) | reached | "
-             "effort ∫τ² (s) | final e (m) | final abs(β) (rad) | mass error (%) | failures | information |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    lines = [
+        header,
+        "",
+        "| policy | final H/H_CVT (mean [95 % CI]) | median | final H/H* | ∫H/H_CVT dt (s) | t₅ % (s) | reached | "
+        "effort ∫τ² (s) | final e (m) | final abs(β) (rad) | mass error (%) | failures | information |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
     for r in rows:
-        def triple(key: str, digits: int) -> str:
+
+        def triple(key: str, digits: int, r: dict[str, Any] = r) -> str:
             return _fmt(r[f"{key}_mean"], r[f"{key}_lo"], r[f"{key}_hi"], digits)
 
         lines.append(
@@ -192,7 +241,8 @@ def write_tables(rows: list[dict[str, Any]], out: Path, header: str) -> None:
             f"{r['final_H_over_Hstar_mean']:.4f} | {triple('integrated_H_over_HCVT_s', 1)} | "
             f"{triple('t_within_5pct_s', 1)} | {r['t_within_5pct_reached']} | {triple('effort_s', 2)} | "
             f"{triple('final_e_m', 3)} | {triple('final_abs_beta_rad', 3)} | {triple('final_mass_error_pct', 2)} | "
-            f"{r['failures']} | {r['information']} |")
+            f"{r['failures']} | {r['information']} |"
+        )
     (out / "results.md").write_text("\n".join(lines) + "\n")
 
 
@@ -239,20 +289,32 @@ class References:
         return self.times[seed], self.costs[seed], self.refined[seed]
 
 
-def collect_records(scenario: str, overrides: dict[str, Any], baselines: Sequence[str], seeds: Sequence[int],
-                    contenders: Sequence[Contender] = (), workers: int = 2, frame_every: int = 0,
-                    progress: bool = True, cache: Path | None = None) -> list[Any]:
+def collect_records(
+    scenario: str,
+    overrides: dict[str, Any],
+    baselines: Sequence[str],
+    seeds: Sequence[int],
+    contenders: Sequence[Contender] = (),
+    workers: int = 2,
+    frame_every: int = 0,
+    progress: bool = True,
+    cache: Path | None = None,
+) -> list[Any]:
     """Every policy's :class:`~baselines.episodes.EpisodeRecord` on every seed: the baselines in ``workers``
     processes (kept in and reused from ``cache`` when given), the contenders here with their interface.
-    The first seed's episodes keep the detail the figures need."""
+    The first seed's episodes keep the detail the figures need.
+    """
     from tqdm import tqdm
 
     from baselines.episodes import run_episode, single_blas_thread
 
     single_blas_thread()
     figure_seed = seeds[0]
-    jobs = [(scenario, overrides, policy, seed, seed == figure_seed, frame_every if policy == "adaptive" else 0)
-            for seed in seeds for policy in baselines]
+    jobs = [
+        (scenario, overrides, policy, seed, seed == figure_seed, frame_every if policy == "adaptive" else 0)
+        for seed in seeds
+        for policy in baselines
+    ]
     records: list[Any] = []
     todo = []
     for job in jobs:
@@ -261,8 +323,13 @@ def collect_records(scenario: str, overrides: dict[str, Any], baselines: Sequenc
             records.append(cached)
         else:
             todo.append(job)
-    bar = tqdm(total=len(jobs) + len(seeds) * len(contenders), desc=f"{scenario}: episodes", disable=not progress,
-               unit="ep", initial=len(records))
+    bar = tqdm(
+        total=len(jobs) + len(seeds) * len(contenders),
+        desc=f"{scenario}: episodes",
+        disable=not progress,
+        unit="ep",
+        initial=len(records),
+    )
     if todo:
         with ProcessPoolExecutor(max_workers=workers, initializer=single_blas_thread) as pool:
             futures = {pool.submit(_run, job): job for job in todo}
@@ -273,8 +340,16 @@ def collect_records(scenario: str, overrides: dict[str, Any], baselines: Sequenc
                 bar.update()
     for seed in seeds:
         for contender in contenders:
-            records.append(run_episode(scenario, {**overrides, **contender.env_overrides}, contender.factory, seed,
-                                       seed == figure_seed, label=contender.name))
+            records.append(
+                run_episode(
+                    scenario,
+                    {**overrides, **contender.env_overrides},
+                    contender.factory,
+                    seed,
+                    seed == figure_seed,
+                    label=contender.name,
+                )
+            )
             bar.update()
     bar.close()
     order = list(baselines) + [c.name for c in contenders]
@@ -308,10 +383,19 @@ def _store(cache: Path | None, job: tuple, record: Any) -> None:
     os.replace(temporary, path)
 
 
-def solve_references(records: Sequence[Any], scenario: str, overrides: dict[str, Any], samples: int, restarts: int,
-                     iterations: int, workers: int = 2, progress: bool = True) -> References:
+def solve_references(
+    records: Sequence[Any],
+    scenario: str,
+    overrides: dict[str, Any],
+    samples: int,
+    restarts: int,
+    iterations: int,
+    workers: int = 2,
+    progress: bool = True,
+) -> References:
     """H_CVT(t) per seed at ``samples`` times of its episode (shared between seeds where identical), warm-started
-    from the final positions of the seed's clairvoyant Lloyd and adaptive episodes, and H* at the end."""
+    from the final positions of the seed's clairvoyant Lloyd and adaptive episodes, and H* at the end.
+    """
     from tqdm import tqdm
 
     from baselines.episodes import make_env, single_blas_thread
@@ -354,8 +438,9 @@ def solve_references(records: Sequence[Any], scenario: str, overrides: dict[str,
     )
 
 
-def score_records(records: Sequence[Any], references: References, groups: dict[str, str] | None = None
-                  ) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
+def score_records(
+    records: Sequence[Any], references: References, groups: dict[str, str] | None = None
+) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
     """Table rows (one per policy, then one pooled row per group of several policies) and episode rows."""
     groups = groups or {}
     metrics: dict[str, list[dict[str, float]]] = {}
@@ -372,15 +457,29 @@ def score_records(records: Sequence[Any], references: References, groups: dict[s
             metrics.setdefault(name, []).append(m)
             information[name] = r.information
             failures[name] = failures.get(name, 0) + int(r.failed)
-        episode_rows.append({"policy": r.policy, "seed": r.seed, **m, "failed": r.failed, "failure": r.failure,
-                             "wall_time_s": r.wall_time,
-                             "theta_hat_max_abs": float(np.nanmax(np.abs(r.theta_hat))) if r.theta_hat is not None
-                             else math.nan})
+        episode_rows.append(
+            {
+                "policy": r.policy,
+                "seed": r.seed,
+                **m,
+                "failed": r.failed,
+                "failure": r.failure,
+                "wall_time_s": r.wall_time,
+                "theta_hat_max_abs": float(np.nanmax(np.abs(r.theta_hat))) if r.theta_hat is not None else math.nan,
+            }
+        )
     return summarise(metrics, information, failures), episode_rows
 
 
-def write_outputs(rows: list[dict[str, Any]], episode_rows: list[dict[str, Any]], records: Sequence[Any],
-                  references: References, out: Path, header: str, animation: bool = True) -> None:
+def write_outputs(
+    rows: list[dict[str, Any]],
+    episode_rows: list[dict[str, Any]],
+    records: Sequence[Any],
+    references: References,
+    out: Path,
+    header: str,
+    animation: bool = True,
+) -> None:
     """``results.md``/``results.csv``, ``episodes.csv``, ``references.json`` and the first seed's figures."""
     from baselines import figures
 
@@ -389,16 +488,30 @@ def write_outputs(rows: list[dict[str, Any]], episode_rows: list[dict[str, Any]]
         writer = csv.DictWriter(handle, fieldnames=list(episode_rows[0]))
         writer.writeheader()
         writer.writerows(episode_rows)
-    (out / "references.json").write_text(json.dumps(
-        {key: {"t": res.t, "H_CVT": res.cost, "H_star": res.refined_cost, "positions": res.positions.tolist()}
-         for key, res in references.solved.items()}, indent=1))
+    (out / "references.json").write_text(
+        json.dumps(
+            {
+                key: {"t": res.t, "H_CVT": res.cost, "H_star": res.refined_cost, "positions": res.positions.tolist()}
+                for key, res in references.solved.items()
+            },
+            indent=1,
+        )
+    )
     figure_seed = records[0].seed
     times, costs, _ = references.of(figure_seed)
     figures.write_all([r for r in records if r.seed == figure_seed], times, costs, out, animation=animation)
 
 
-def _header(title: str, scenario: str, seeds: Sequence[int], overrides: dict[str, Any], references: References,
-            restarts: int, seconds: float, workers: int) -> str:
+def _header(
+    title: str,
+    scenario: str,
+    seeds: Sequence[int],
+    overrides: dict[str, Any],
+    references: References,
+    restarts: int,
+    seconds: float,
+    workers: int,
+) -> str:
     from baselines.episodes import make_env
 
     config = make_env(scenario, overrides).config
@@ -406,22 +519,24 @@ def _header(title: str, scenario: str, seeds: Sequence[int], overrides: dict[str
     final = references.final[first]
     side = max(config.region[1] - config.region[0], config.region[3] - config.region[2])
     km_unit = (side / 10.0) ** 3  # H of a region of side 10 "km" units, see the model notes
-    return "\n".join([
-        f"# {title} on `{scenario}`",
-        "",
-        f"{len(seeds)} seeds ({', '.join(map(str, seeds)) if len(seeds) <= 12 else f'{seeds[0]}–{seeds[-1]}'}), "
-        f"{config.max_cycles} control periods of {config.control_period:g} s ({config.episode_duration:g} s), "
-        f"{config.physics_substeps} RK4 substeps, metric `{config.metric.kind}` (U = {config.metric.speed:g} m/s), "
-        f"grid {config.grid_cells}², n = {config.n_vessels}.",
-        f"Scenario overrides in these runs: `{json.dumps(overrides)}`"
-        + (f" ({OVERRIDE_REASONS[scenario]})." if scenario in OVERRIDE_REASONS and overrides else "."),
-        f"H_CVT at the end (seed {first}): {final.cost:.6g} (= {final.cost / km_unit:.3f} in units of "
-        f"(side/10)³·mass); H* (H descended from it): {final.refined_cost:.6g} (H*/H_CVT = "
-        f"{final.refined_cost / final.cost:.4f}); {restarts} random restarts + warm starts, "
-        f"{len(references.times[first])} reference times.",
-        f"Intervals: 95 % Student t over seeds (pooled rows: over runs × seeds). Wall time: {seconds:.0f} s on "
-        f"{workers} workers.",
-    ])
+    return "\n".join(
+        [
+            f"# {title} on `{scenario}`",
+            "",
+            f"{len(seeds)} seeds ({', '.join(map(str, seeds)) if len(seeds) <= 12 else f'{seeds[0]}–{seeds[-1]}'}), "
+            f"{config.max_cycles} control periods of {config.control_period:g} s ({config.episode_duration:g} s), "
+            f"{config.physics_substeps} RK4 substeps, metric `{config.metric.kind}` (U = {config.metric.speed:g} m/s), "
+            f"grid {config.grid_cells}², n = {config.n_vessels}.",
+            f"Scenario overrides in these runs: `{json.dumps(overrides)}`"
+            + (f" ({OVERRIDE_REASONS[scenario]})." if scenario in OVERRIDE_REASONS and overrides else "."),
+            f"H_CVT at the end (seed {first}): {final.cost:.6g} (= {final.cost / km_unit:.3f} in units of "
+            f"(side/10)³·mass); H* (H descended from it): {final.refined_cost:.6g} (H*/H_CVT = "
+            f"{final.refined_cost / final.cost:.4f}); {restarts} random restarts + warm starts, "
+            f"{len(references.times[first])} reference times.",
+            f"Intervals: 95 % Student t over seeds (pooled rows: over runs × seeds). Wall time: {seconds:.0f} s on "
+            f"{workers} workers.",
+        ]
+    )
 
 
 @dataclass
@@ -433,19 +548,35 @@ class Evaluation:
     references: References
 
 
-def evaluate(scenario: str, seeds: list[int], out: Path, policies: list[str], overrides: dict[str, Any],
-             workers: int, reference_samples: int, restarts: int, iterations: int, frame_every: int,
-             animation: bool = True, progress: bool = True, contenders: Sequence[Contender] = (),
-             cache: Path | None = None, title: str = "Baselines", notes: str = "") -> Evaluation:
+def evaluate(
+    scenario: str,
+    seeds: list[int],
+    out: Path,
+    policies: list[str],
+    overrides: dict[str, Any],
+    workers: int,
+    reference_samples: int,
+    restarts: int,
+    iterations: int,
+    frame_every: int,
+    animation: bool = True,
+    progress: bool = True,
+    contenders: Sequence[Contender] = (),
+    cache: Path | None = None,
+    title: str = "Baselines",
+    notes: str = "",
+) -> Evaluation:
     """Run every policy on every seed, score them against the references and write the outputs.
 
     ``policies`` are baseline names; ``contenders`` any other policies (:func:`score_policies`); ``notes``
-    are added to the table's header."""
+    are added to the table's header.
+    """
     out.mkdir(parents=True, exist_ok=True)
     started = time.perf_counter()
     records = collect_records(scenario, overrides, policies, seeds, contenders, workers, frame_every, progress, cache)
-    references = solve_references(records, scenario, overrides, reference_samples, restarts, iterations, workers,
-                                  progress)
+    references = solve_references(
+        records, scenario, overrides, reference_samples, restarts, iterations, workers, progress
+    )
     groups = {c.name: c.group for c in contenders if c.group}
     rows, episode_rows = score_records(records, references, groups)
     header = _header(title, scenario, seeds, overrides, references, restarts, time.perf_counter() - started, workers)
@@ -453,12 +584,22 @@ def evaluate(scenario: str, seeds: list[int], out: Path, policies: list[str], ov
     return Evaluation(rows, records, references)
 
 
-def score_policies(policies: Mapping[str, Any], scenario: str = "default", seeds: Sequence[int] = tuple(range(100, 108)),
-                   out: str | Path = "outputs/scores", baselines: Sequence[str] = SCORE_BASELINES,
-                   overrides: dict[str, Any] | None = None, env_overrides: Mapping[str, dict[str, Any]] | None = None,
-                   groups: Mapping[str, str] | None = None, workers: int = 2, reference_samples: int = 9,
-                   restarts: int = 16, iterations: int = 100, progress: bool = True, cache: str | Path | None = None
-                   ) -> Evaluation:
+def score_policies(
+    policies: Mapping[str, Any],
+    scenario: str = "default",
+    seeds: Sequence[int] = tuple(range(100, 108)),
+    out: str | Path = "outputs/scores",
+    baselines: Sequence[str] = SCORE_BASELINES,
+    overrides: dict[str, Any] | None = None,
+    env_overrides: Mapping[str, dict[str, Any]] | None = None,
+    groups: Mapping[str, str] | None = None,
+    workers: int = 2,
+    reference_samples: int = 9,
+    restarts: int = 16,
+    iterations: int = 100,
+    progress: bool = True,
+    cache: str | Path | None = None,
+) -> Evaluation:
     """Score any policies beside the baselines on the same seeds; writes the table and figures of
     :func:`evaluate` into ``out`` and returns them (``.rows`` is the table).
 
@@ -471,6 +612,11 @@ def score_policies(policies: Mapping[str, Any], scenario: str = "default", seeds
             ``env_overrides`` attribute is used when absent.
         groups: name → group label; a group of several policies also gets one pooled row.
         baselines: the baselines to run beside them (names of ``baselines.episodes.POLICY_FACTORIES``).
+        out: the output folder.
+        workers: processes for the baselines' episodes and the references.
+        reference_samples, restarts, iterations: the H_CVT(t) references, as in :func:`evaluate`.
+        progress: show progress bars.
+        cache: a folder to keep and reuse the baselines' episodes in.
     """
     from baselines.policy import as_factory
 
@@ -480,9 +626,23 @@ def score_policies(policies: Mapping[str, Any], scenario: str = "default", seeds
     for name, policy in policies.items():
         interface = env_overrides.get(name, getattr(policy, "env_overrides", {}))
         contenders.append(Contender(name, as_factory(policy, name), dict(interface), groups.get(name)))
-    return evaluate(scenario, list(seeds), Path(out), list(baselines), overrides, workers, reference_samples, restarts,
-                    iterations, frame_every=0, animation=False, progress=progress, contenders=contenders,
-                    cache=Path(cache) if cache else None, title="Policies beside the baselines")
+    return evaluate(
+        scenario,
+        list(seeds),
+        Path(out),
+        list(baselines),
+        overrides,
+        workers,
+        reference_samples,
+        restarts,
+        iterations,
+        frame_every=0,
+        animation=False,
+        progress=progress,
+        contenders=contenders,
+        cache=Path(cache) if cache else None,
+        title="Policies beside the baselines",
+    )
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -491,27 +651,38 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, default=None, help="output folder (default: outputs/<scenario>)")
     parser.add_argument("--seeds", type=int, default=6, help="number of seeds (default 6)")
     parser.add_argument("--first-seed", type=int, default=0, help="first seed (default 0); figures use it")
-    parser.add_argument("--policies", default="adaptive,adaptive_descent,lloyd_estimate,lloyd_clairvoyant,drift,random",
-                        help="comma-separated policies")
+    parser.add_argument(
+        "--policies",
+        default="adaptive,adaptive_descent,lloyd_estimate,lloyd_clairvoyant,drift,random",
+        help="comma-separated policies",
+    )
     parser.add_argument("--max-cycles", type=int, default=None, help="override the episode length (decisions)")
-    parser.add_argument("--override", default="{}", help="JSON of extra scenario overrides, e.g. '{\"grid_cells\": 48}'")
+    parser.add_argument(
+        "--override", default="{}", help="JSON of extra scenario overrides, e.g. '{\"grid_cells\": 48}'"
+    )
     parser.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1), help="worker processes (default 2)")
     parser.add_argument("--reference-samples", type=int, default=9, help="times at which H_CVT(t) is computed")
-    parser.add_argument("--restarts", type=int, default=16, help="random Lloyd restarts per reference (plus warm starts)")
+    parser.add_argument(
+        "--restarts", type=int, default=16, help="random Lloyd restarts per reference (plus warm starts)"
+    )
     parser.add_argument("--iterations", type=int, default=100, help="Lloyd iterations per restart at most")
     parser.add_argument("--frame-every", type=int, default=None, help="decisions between animation frames")
     parser.add_argument("--no-animation", action="store_true", help="skip the GIF")
     parser.add_argument("--quick", action="store_true", help="a few decisions, 2 seeds, tiny references (tests)")
-    parser.add_argument("--policy", action="append", default=[], metavar="NAME=MODULE:ATTRIBUTE",
-                        help="score another policy beside the baselines (repeatable): ATTRIBUTE is called with the "
-                             "episode's env and returns a Policy or a callable observations → actions; its "
-                             "env_overrides attribute, if any, sets the interface it needs")
+    parser.add_argument(
+        "--policy",
+        action="append",
+        default=[],
+        metavar="NAME=MODULE:ATTRIBUTE",
+        help="score another policy beside the baselines (repeatable): ATTRIBUTE is called with the "
+        "episode's env and returns a Policy or a callable observations → actions; its "
+        "env_overrides attribute, if any, sets the interface it needs",
+    )
     parser.add_argument("--cache", type=Path, default=None, help="folder to keep and reuse the baselines' episodes")
     args = parser.parse_args(argv)
 
-    from flowcov_env import SCENARIOS
-
     from baselines.episodes import POLICY_FACTORIES
+    from flowcov_env import SCENARIOS
 
     if args.scenario not in SCENARIOS:
         parser.error(f"unknown scenario {args.scenario!r}; known: {sorted(SCENARIOS)}")
@@ -542,12 +713,27 @@ def main(argv: list[str] | None = None) -> int:
             parser.error(f"--policy {name}: cannot import {target!r}: {error}")
         from baselines.policy import as_policy
 
-        contenders.append(Contender(name, lambda env, f=factory, n=name: as_policy(f(env), n),
-                                    dict(getattr(factory, "env_overrides", {}))))
-    rows = evaluate(args.scenario, list(range(args.first_seed, args.first_seed + seeds)), out, policies, overrides,
-                    args.workers, samples, restarts, iterations, frame_every, animation=not args.no_animation,
-                    contenders=contenders, cache=args.cache,
-                    title="Policies beside the baselines" if contenders else "Baselines").rows
+        contenders.append(
+            Contender(
+                name, lambda env, f=factory, n=name: as_policy(f(env), n), dict(getattr(factory, "env_overrides", {}))
+            )
+        )
+    rows = evaluate(
+        args.scenario,
+        list(range(args.first_seed, args.first_seed + seeds)),
+        out,
+        policies,
+        overrides,
+        args.workers,
+        samples,
+        restarts,
+        iterations,
+        frame_every,
+        animation=not args.no_animation,
+        contenders=contenders,
+        cache=args.cache,
+        title="Policies beside the baselines" if contenders else "Baselines",
+    ).rows
     print((out / "results.md").read_text())
     failed = sum(r["failures"] for r in rows if r["policy"] != "random")
     return 1 if failed else 0

@@ -53,8 +53,9 @@ def _vessel_lines(ax: Any, times: FloatArray, values: FloatArray, label: str) ->
     ax.grid(alpha=0.3)
 
 
-def write_all(records: list[Any], reference_times: FloatArray, reference_costs: FloatArray, out: Path,
-              animation: bool = True) -> list[Path]:
+def write_all(
+    records: list[Any], reference_times: FloatArray, reference_costs: FloatArray, out: Path, animation: bool = True
+) -> list[Path]:
     """Write every figure for one seed's records; returns the files written."""
     written: list[Path] = []
     main = next((r for r in records if r.policy == "adaptive" and r.full), None)
@@ -98,13 +99,19 @@ def _cost_ratio(records: list[Any], reference_times: FloatArray, reference_costs
 def _fig2(record: Any, grid: Grid, out: Path) -> Path:
     full = record.full
     fig = _figure(10.0, 5.0)
-    for index, (labels, positions, time, current) in enumerate((
+    for index, (labels, positions, time, current) in enumerate(
+        (
             (full["first_labels"], full["tracks"][0], record.times[0], record.current[0]),
-            (full["final_labels"], full["tracks"][-1], record.times[-1], record.current[-1]))):
+            (full["final_labels"], full["tracks"][-1], record.times[-1], record.current[-1]),
+        )
+    ):
         ax = fig.add_subplot(1, 2, index + 1)
         draw_coverage(ax, grid, full["density_grid"], labels, positions, current=current, show_standard=True)
-        ax.set_title(f"t = {time:.0f} s, w = ({current[0]:.2f}, {current[1]:.2f}) m/s\n"
-                     "warped cells solid, standard Voronoi dashed", fontsize=9)
+        ax.set_title(
+            f"t = {time:.0f} s, w = ({current[0]:.2f}, {current[1]:.2f}) m/s\n"
+            "warped cells solid, standard Voronoi dashed",
+            fontsize=9,
+        )
     fig.suptitle("Fig. 2: standard vs flow-warped partition of the same positions")
     return _save(fig, out / "fig2_partitions.png")
 
@@ -118,9 +125,14 @@ def _fig4(record: Any, grid: Grid, out: Path) -> Path:
         estimates = full["estimated_density"]  # (n, C)
         own = full["final_labels"]
         assembled = np.take_along_axis(estimates, np.clip(own, 0, None)[None, :], axis=0)[0]  # each cell its owner's φ̂
-        panels = [(truth, "true φ"), (assembled.reshape(truth.shape), "estimated φ̂_i, each on its own cell"),
-                  (100 * np.abs(estimates - full["density_grid"]).max(axis=0).reshape(truth.shape) / truth.max(),
-                   "max_i |φ̂_i − φ| / max φ (%)")]
+        panels = [
+            (truth, "true φ"),
+            (assembled.reshape(truth.shape), "estimated φ̂_i, each on its own cell"),
+            (
+                100 * np.abs(estimates - full["density_grid"]).max(axis=0).reshape(truth.shape) / truth.max(),
+                "max_i |φ̂_i − φ| / max φ (%)",
+            ),
+        ]
     else:
         panels = [(truth, "true φ (this policy keeps no estimate)")]
     for index, (image, title) in enumerate(panels):
@@ -149,11 +161,23 @@ def _fig6(record: Any, grid: Grid, out: Path) -> Path:
     full = record.full
     fig = _figure(6.5, 6.5)
     ax = fig.add_subplot(1, 1, 1)
-    draw_coverage(ax, grid, full["density_grid"], full["final_labels"], full["tracks"][-1], full["headings"][-1],
-                  tracks=full["tracks"], current=record.current[-1], centroids=full["final_centroids"])
+    draw_coverage(
+        ax,
+        grid,
+        full["density_grid"],
+        full["final_labels"],
+        full["tracks"][-1],
+        full["headings"][-1],
+        tracks=full["tracks"],
+        current=record.current[-1],
+        centroids=full["final_centroids"],
+    )
     ax.plot(full["tracks"][-1][:, 0], full["tracks"][-1][:, 1], "+", color="w", ms=9, mew=1.5, zorder=7)
-    ax.set_title(f"Fig. 6: trajectories (o start, + end), t = {record.times[-1]:.0f} s\n"
-                 "warped cells solid, standard Voronoi dashed, x true centroids", fontsize=9)
+    ax.set_title(
+        f"Fig. 6: trajectories (o start, + end), t = {record.times[-1]:.0f} s\n"
+        "warped cells solid, standard Voronoi dashed, x true centroids",
+        fontsize=9,
+    )
     return _save(fig, out / "fig6_trajectories.png")
 
 
@@ -207,8 +231,17 @@ def _animation(record: Any, grid: Grid, out: Path) -> Path:
         fig.clear()
         ax = fig.add_subplot(1, 1, 1)
         k = snap["tracks_upto"]
-        draw_coverage(ax, grid, full["density_grid"], snap["labels"], snap["positions"], snap["headings"],
-                      tracks=full["tracks"][: k + 1], current=snap["current"], centroids=snap["centroids"])
+        draw_coverage(
+            ax,
+            grid,
+            full["density_grid"],
+            snap["labels"],
+            snap["positions"],
+            snap["headings"],
+            tracks=full["tracks"][: k + 1],
+            current=snap["current"],
+            centroids=snap["centroids"],
+        )
         ax.set_title(f"{record.policy}, t = {snap['time']:.0f} s, H = {snap['cost']:.4g}", fontsize=9)
         fig.tight_layout()
         fig.canvas.draw()

@@ -24,7 +24,8 @@ that identity while they are inactive:
   error β_s = wrap(ψ_d − ψ), α_u = ‖v_w‖·max(cos β_s, 0), α_r = k₂β_s (ψ̇_d is neglected: the current and
   the target move slowly); the heading demand is off below ``hold_speed`` and ramps in up to twice it,
   so a vessel holding a point in still water does not chase the bearing of a target centimetres away
-  (which swings with every movement and made the known-parameter controller limit-cycle). Then β̇_s = −k₂β_s − z₂, and the backstepping's cross term in τ_u is 0.
+  (which swings with every movement and made the known-parameter controller limit-cycle). Then
+  β̇_s = −k₂β_s − z₂, and the backstepping's cross term in τ_u is 0.
 
 Nothing here divides by a quantity that can vanish, so no NaN or inf can come out of finite inputs.
 All functions take arrays with a leading vessel axis (any batch shape).
@@ -88,8 +89,19 @@ class GuidanceConfig:
     lateral_accel_max: float = math.inf
 
     def __post_init__(self) -> None:
-        require_finite(self, ("k1", "k2", "speed_max", "yaw_rate_max", "arrival_radius", "station_gain",
-                              "station_speed_max", "hold_speed"))
+        require_finite(
+            self,
+            (
+                "k1",
+                "k2",
+                "speed_max",
+                "yaw_rate_max",
+                "arrival_radius",
+                "station_gain",
+                "station_speed_max",
+                "hold_speed",
+            ),
+        )
         require_finite(self, ("k3",), strictly_positive=False)
         if not self.lateral_accel_max > 0:
             raise ValueError(f"GuidanceConfig.lateral_accel_max must be > 0, got {self.lateral_accel_max!r}")
@@ -163,17 +175,22 @@ def guidance(
     if previous_mode is None:
         station = distance <= config.arrival_radius
     else:
-        station = np.where(previous_mode == STATION, distance <= config.departure_radius, distance <= config.arrival_radius)
+        station = np.where(
+            previous_mode == STATION, distance <= config.departure_radius, distance <= config.arrival_radius
+        )
     safe_distance = np.maximum(distance, config.arrival_radius)
 
     # cruise: (19) with the speed bound and the turn slowdown
     beta = wrap_angle(bearing - heading)
-    raw_u, _ = kinematic_law(safe_distance, bearing, heading, sway, current, density_error, config.k1, config.k2, config.k3)
+    raw_u, _ = kinematic_law(
+        safe_distance, bearing, heading, sway, current, density_error, config.k1, config.k2, config.k3
+    )
     cruise_u = np.clip(raw_u, 0.0, config.speed_max)
     if config.turn_slowdown:
         cruise_u = cruise_u * np.maximum(np.cos(beta), 0.0)
-    _, cruise_r = kinematic_law(safe_distance, bearing, heading, sway, current, density_error, config.k1, config.k2,
-                                config.k3, surge=cruise_u)
+    _, cruise_r = kinematic_law(
+        safe_distance, bearing, heading, sway, current, density_error, config.k1, config.k2, config.k3, surge=cruise_u
+    )
     cruise_cross = beta * np.sin(beta) / safe_distance
 
     # station keeping: hold the target against the current

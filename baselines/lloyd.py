@@ -54,9 +54,14 @@ class ClairvoyantLloydPolicy(CoverageController):
     """Every vessel to its true cell centroid (true φ, true metric), known vessel parameters."""
 
     def __init__(self, env: Any, config: AdaptiveCoverageConfig | None = None) -> None:
-        super().__init__(env, _lloyd_config(env, config), TrueCentroids(), name="lloyd_clairvoyant",
-                         information="true density and true partition centroids (privileged, from the env); own "
-                                     "state, measured current (obs); vessel parameters known")
+        super().__init__(
+            env,
+            _lloyd_config(env, config),
+            TrueCentroids(),
+            name="lloyd_clairvoyant",
+            information="true density and true partition centroids (privileged, from the env); own "
+            "state, measured current (obs); vessel parameters known",
+        )
 
 
 class EstimatedLloydPolicy(CoverageController):
@@ -64,12 +69,15 @@ class EstimatedLloydPolicy(CoverageController):
 
     def __init__(self, env: Any, config: AdaptiveCoverageConfig | None = None) -> None:
         config = _lloyd_config(env, config)
-        information = ("own state, measured current and density, others' relative positions (obs); kernel basis K, "
-                       "Q, U, Δ; vessel parameters known")
+        information = (
+            "own state, measured current and density, others' relative positions (obs); kernel basis K, "
+            "Q, U, Δ; vessel parameters known"
+        )
         if config.estimator.zeta > 0:
             information += "; neighbours' estimates â_j shared (consensus ζ)"
-        super().__init__(env, config, EstimatedCentroids(config.estimator), name="lloyd_estimate",
-                         information=information)
+        super().__init__(
+            env, config, EstimatedCentroids(config.estimator), name="lloyd_estimate", information=information
+        )
 
 
 @dataclass(frozen=True)
@@ -91,8 +99,14 @@ class CVTResult:
     converged: float
 
 
-def _costs(positions: FloatArray, points: FloatArray, metric: MetricConfig, current: CurrentField,
-           current_state: FloatArray, t: float) -> FloatArray:
+def _costs(
+    positions: FloatArray,
+    points: FloatArray,
+    metric: MetricConfig,
+    current: CurrentField,
+    current_state: FloatArray,
+    t: float,
+) -> FloatArray:
     return travel_cost(positions, points, metric, current, current_state, t)
 
 
@@ -168,7 +182,7 @@ def best_cvt(
     converged = np.zeros(starts.shape[0], dtype=bool)
     used = 0
     for begin in range(0, starts.shape[0], batch_size):
-        positions = starts[begin:begin + batch_size].copy()
+        positions = starts[begin : begin + batch_size].copy()
         rows = slice(begin, begin + positions.shape[0])
         for iteration in range(iterations + 1):
             centroids, cost = lloyd_step(positions, density, grid, metric, current, current_state, t, speed_bound)
@@ -182,8 +196,13 @@ def best_cvt(
                 break
             positions = np.where(converged[rows][:, None, None], positions, centroids)
     index = int(np.argmin(best_costs))
-    return CVTResult(positions=best_positions[index], cost=float(best_costs[index]), restart_costs=best_costs,
-                     iterations=used, converged=float(converged.mean()))
+    return CVTResult(
+        positions=best_positions[index],
+        cost=float(best_costs[index]),
+        restart_costs=best_costs,
+        iterations=used,
+        converged=float(converged.mean()),
+    )
 
 
 def refine_cost(
@@ -210,8 +229,13 @@ def refine_cost(
     current_positions = np.asarray(positions, dtype=np.float64).copy()
     best, best_cost = current_positions.copy(), np.inf
     for _ in range(iterations):
-        stats = cell_statistics(_costs(current_positions, points, metric, current, current_state, t), density, points,
-                                grid.cell_area, current_positions)
+        stats = cell_statistics(
+            _costs(current_positions, points, metric, current, current_state, t),
+            density,
+            points,
+            grid.cell_area,
+            current_positions,
+        )
         cost = float(stats.total_cost)
         if cost < best_cost - 1e-12 * abs(cost):
             best, best_cost = current_positions.copy(), cost

@@ -21,14 +21,21 @@ import numpy as np
 from numpy.typing import NDArray
 
 from flowcov_env.currents import FrozenUniformCurrent
-from flowcov_env.metric import MetricConfig, travel_cost
 from flowcov_env.fastpath import partition_statistics
+from flowcov_env.metric import MetricConfig, travel_cost
 from flowcov_env.partition import CellStatistics, Grid
 
 FloatArray = NDArray[np.float64]
 
-__all__ = ["FrozenUniformCurrent", "LocalView", "view_positions", "local_partition", "with_density", "boundary_weights",
-           "descent_targets"]
+__all__ = [
+    "FrozenUniformCurrent",
+    "LocalView",
+    "view_positions",
+    "local_partition",
+    "with_density",
+    "boundary_weights",
+    "descent_targets",
+]
 
 
 FROZEN_CURRENT = FrozenUniformCurrent()
@@ -78,8 +85,9 @@ def local_partition(
     """
     frozen = MetricConfig(kind=metric.kind, speed=metric.speed, fixed_point_iterations=0)
     velocity = np.ascontiguousarray(measured_current, dtype=np.float64).reshape(-1, 2)
-    stats = partition_statistics(grid, positions, np.ascontiguousarray(density, dtype=np.float64), frozen,
-                                 FROZEN_CURRENT, velocity, 0.0)
+    stats = partition_statistics(
+        grid, positions, np.ascontiguousarray(density, dtype=np.float64), frozen, FROZEN_CURRENT, velocity, 0.0
+    )
     return LocalView(
         positions=positions,
         stats=stats,
@@ -92,7 +100,8 @@ def local_partition(
 def with_density(view: LocalView, density: FloatArray, grid: Grid) -> LocalView:
     """The same cells with another density (n, C) on them: vessel i's own mass M̂_i and centroid Ĉ_i (17)
     under its new φ̂_i, without partitioning again (the cells do not depend on φ̂). ``stats`` is kept as
-    the partition computed it."""
+    the partition computed it.
+    """
     weight = np.where(view.own_mask, density, 0.0) * grid.cell_area
     mass = weight.sum(axis=-1)
     first_moment = np.einsum("nc,ck->nk", weight, grid.points)
@@ -140,8 +149,14 @@ def descent_targets(
     own = view.positions[:, 0, :]
     shifts = np.array([[h, 0.0], [-h, 0.0], [0.0, h], [0.0, -h]])
     frozen = MetricConfig(kind=metric.kind, speed=metric.speed, fixed_point_iterations=0)
-    costs = travel_cost(own[:, None, :] + shifts[None], points, frozen, FROZEN_CURRENT,
-                        np.asarray(measured_current, dtype=np.float64), 0.0)  # (n, 4, C)
+    costs = travel_cost(
+        own[:, None, :] + shifts[None],
+        points,
+        frozen,
+        FROZEN_CURRENT,
+        np.asarray(measured_current, dtype=np.float64),
+        0.0,
+    )  # (n, 4, C)
     weight = np.where(view.own_mask, density, 0.0) * grid.cell_area  # (n, C)
     cell_cost = np.einsum("nsc,nc->ns", np.where(view.own_mask[:, None, :], costs, 0.0), weight)
     gradient = np.stack([cell_cost[:, 0] - cell_cost[:, 1], cell_cost[:, 2] - cell_cost[:, 3]], axis=-1) / (2 * h)

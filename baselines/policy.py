@@ -18,8 +18,18 @@ from numpy.typing import NDArray
 Observations = dict[str, NDArray[np.float32]]
 Actions = dict[str, NDArray[np.float32]]
 
-__all__ = ["Policy", "ZeroThrustPolicy", "RandomPolicy", "CallablePolicy", "ArrayPolicy", "policy_factory",
-           "as_policy", "as_factory", "Observations", "Actions"]
+__all__ = [
+    "Policy",
+    "ZeroThrustPolicy",
+    "RandomPolicy",
+    "CallablePolicy",
+    "ArrayPolicy",
+    "policy_factory",
+    "as_policy",
+    "as_factory",
+    "Observations",
+    "Actions",
+]
 
 
 @runtime_checkable
@@ -68,8 +78,12 @@ class RandomPolicy:
 class CallablePolicy:
     """Any callable from the observation dict to the action dict, as a :class:`Policy` (no state, no seed)."""
 
-    def __init__(self, function: Callable[[Observations], Actions], name: str = "policy",
-                 information: str = "the env observation (a user's callable)") -> None:
+    def __init__(
+        self,
+        function: Callable[[Observations], Actions],
+        name: str = "policy",
+        information: str = "the env observation (a user's callable)",
+    ) -> None:
         self.function, self.name, self.information = function, name, information
 
     def reset(self, seed: int | None = None) -> None:
@@ -86,7 +100,9 @@ class ArrayPolicy(CallablePolicy):
         agents = list(observations)
         actions = np.asarray(self.function(np.stack([observations[a] for a in agents])), dtype=np.float32)
         if actions.shape != (len(agents), 2):
-            raise ValueError(f"{self.name}: a batched policy must return ({len(agents)}, 2) actions, got {actions.shape}")
+            raise ValueError(
+                f"{self.name}: a batched policy must return ({len(agents)}, 2) actions, got {actions.shape}"
+            )
         return {agent: actions[i] for i, agent in enumerate(agents)}
 
 
@@ -102,13 +118,16 @@ def as_policy(value: Any, name: str = "policy") -> Policy:
         return value
     if callable(value):
         return CallablePolicy(value, name)
-    raise TypeError(f"{name}: a policy needs act() and reset(), or must be a callable observations → actions; "
-                    f"got {type(value).__name__}")
+    raise TypeError(
+        f"{name}: a policy needs act() and reset(), or must be a callable observations → actions; "
+        f"got {type(value).__name__}"
+    )
 
 
 def as_factory(value: Any, name: str = "policy") -> Callable[[Any], Policy]:
     """A factory ``env → Policy`` for ``value``: a :func:`policy_factory` (or a class) is called with the env,
-    anything else is made a policy once (:func:`as_policy`) and shared by the episodes."""
+    anything else is made a policy once (:func:`as_policy`) and shared by the episodes.
+    """
     if getattr(value, "is_policy_factory", False) or isinstance(value, type):
         return lambda env: as_policy(value(env), name)
     policy = as_policy(value, name)

@@ -52,8 +52,9 @@ class ReferenceResult:
     restart_costs: FloatArray
 
 
-def reference_task(config: ScenarioConfig, grid: Grid, density: FloatArray, measured_current: FloatArray, t: float
-                   ) -> ReferenceTask:
+def reference_task(
+    config: ScenarioConfig, grid: Grid, density: FloatArray, measured_current: FloatArray, t: float
+) -> ReferenceTask:
     """The task for the scenario's metric at time ``t`` with the current measured then (m/s)."""
     current: CurrentField = config.current
     state = np.zeros((0,))
@@ -67,21 +68,48 @@ def reference_task(config: ScenarioConfig, grid: Grid, density: FloatArray, meas
         digest.update(repr(current).encode())
     if time_matters:
         digest.update(repr(round(float(t), 6)).encode())
-    return ReferenceTask(digest.hexdigest()[:16], density, grid, config.n_vessels, config, current, state,
-                         float(t) if time_matters else 0.0)
+    return ReferenceTask(
+        digest.hexdigest()[:16],
+        density,
+        grid,
+        config.n_vessels,
+        config,
+        current,
+        state,
+        float(t) if time_matters else 0.0,
+    )
 
 
-def solve_reference(task: ReferenceTask, restarts: int, iterations: int, warm_starts: FloatArray | None = None,
-                    seed: int = 0, refine: bool = True) -> ReferenceResult:
+def solve_reference(
+    task: ReferenceTask,
+    restarts: int,
+    iterations: int,
+    warm_starts: FloatArray | None = None,
+    seed: int = 0,
+    refine: bool = True,
+) -> ReferenceResult:
     """best_cvt with ``restarts`` random and the given warm starts, then refine_cost from the best."""
     metric = task.config.metric
     speed_bound = task.current.max_speed(2.0 * task.config.episode_duration + task.t)  # the env's bound
-    result = best_cvt(task.density, task.grid, task.n_vessels, metric, task.current, task.current_state, task.t,
-                      restarts=restarts, iterations=iterations, seed=seed, initial=warm_starts, batch_size=16,
-                      speed_bound=speed_bound)
+    result = best_cvt(
+        task.density,
+        task.grid,
+        task.n_vessels,
+        metric,
+        task.current,
+        task.current_state,
+        task.t,
+        restarts=restarts,
+        iterations=iterations,
+        seed=seed,
+        initial=warm_starts,
+        batch_size=16,
+        speed_bound=speed_bound,
+    )
     refined = result.cost
     if refine and metric.kind == "warped":
-        _, refined = refine_cost(result.positions, task.density, task.grid, metric, task.current, task.current_state,
-                                 task.t)
+        _, refined = refine_cost(
+            result.positions, task.density, task.grid, metric, task.current, task.current_state, task.t
+        )
         refined = min(refined, result.cost)
     return ReferenceResult(task.key, task.t, result.cost, float(refined), result.positions, result.restart_costs)

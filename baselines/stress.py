@@ -31,9 +31,11 @@ import numpy as np
 
 __all__ = ["stress_episode", "main"]
 
+
 def stress_episode(scenario: str, seed: int, max_cycles: int | None = None) -> dict[str, Any]:
     """One episode of the adaptive controller (``max_cycles`` decisions, None: the scenario's own); the
-    checks of the module docstring as a dict."""
+    checks of the module docstring as a dict.
+    """
     from baselines.adaptive_coverage import AdaptiveCoveragePolicy
     from baselines.evaluate import EVALUATION_OVERRIDES
     from flowcov_env import FlowCoverageEnv
@@ -51,9 +53,18 @@ def stress_episode(scenario: str, seed: int, max_cycles: int | None = None) -> d
     x_min, x_max, y_min, y_max = env.region
     side = max(x_max - x_min, y_max - y_min)
     speed_limit = 2.0 * env.config.vessel.max_surge_speed
-    row: dict[str, Any] = {"scenario": scenario, "seed": seed, "cycles": 0, "error": "", "non_finite": 0,
-                           "theta_outside_box": 0, "weights_below_min": 0, "max_speed_ratio": 0.0,
-                           "max_outside_fraction": 0.0, "max_abs_theta_over_bound": 0.0}
+    row: dict[str, Any] = {
+        "scenario": scenario,
+        "seed": seed,
+        "cycles": 0,
+        "error": "",
+        "non_finite": 0,
+        "theta_outside_box": 0,
+        "weights_below_min": 0,
+        "max_speed_ratio": 0.0,
+        "max_outside_fraction": 0.0,
+        "max_abs_theta_over_bound": 0.0,
+    }
     try:
         initial_cost = env.coverage_cost(env.vessel_states[0][:, :2])
         while env.agents:
@@ -68,20 +79,31 @@ def stress_episode(scenario: str, seed: int, max_cycles: int | None = None) -> d
             row["non_finite"] += int(not (np.all(np.isfinite(theta)) and np.all(np.isfinite(weights))))
             row["theta_outside_box"] += int(np.any(theta < lower - 1e-9) or np.any(theta > upper + 1e-9))
             row["weights_below_min"] += int(np.any(weights < config.estimator.a_min - 1e-12))
-            bound = np.where(np.isfinite(upper), np.maximum(np.abs(upper), np.abs(np.where(np.isfinite(lower), lower, 0))), np.inf)
+            bound = np.where(
+                np.isfinite(upper), np.maximum(np.abs(upper), np.abs(np.where(np.isfinite(lower), lower, 0))), np.inf
+            )
             row["max_abs_theta_over_bound"] = max(row["max_abs_theta_over_bound"], float(np.max(np.abs(theta) / bound)))
             eta, nu = env.vessel_states
-            row["max_speed_ratio"] = max(row["max_speed_ratio"], float(np.max(np.hypot(nu[:, 0], nu[:, 1])) / speed_limit * 2))
-            outside = np.hypot(np.maximum(0, np.maximum(x_min - eta[:, 0], eta[:, 0] - x_max)),
-                               np.maximum(0, np.maximum(y_min - eta[:, 1], eta[:, 1] - y_max)))
+            row["max_speed_ratio"] = max(
+                row["max_speed_ratio"], float(np.max(np.hypot(nu[:, 0], nu[:, 1])) / speed_limit * 2)
+            )
+            outside = np.hypot(
+                np.maximum(0, np.maximum(x_min - eta[:, 0], eta[:, 0] - x_max)),
+                np.maximum(0, np.maximum(y_min - eta[:, 1], eta[:, 1] - y_max)),
+            )
             row["max_outside_fraction"] = max(row["max_outside_fraction"], float(outside.max() / side))
         row["final_cost_over_initial"] = env.coverage_cost(env.vessel_states[0][:, :2]) / initial_cost
     except Exception as error:  # noqa: BLE001 - every failure is a result here
         row["error"] = f"{type(error).__name__}: {error}"[:300]
         row["final_cost_over_initial"] = math.nan
-    row["passed"] = (not row["error"] and row["non_finite"] == 0 and row["theta_outside_box"] == 0
-                     and row["weights_below_min"] == 0 and row["max_speed_ratio"] <= 2.0
-                     and row["max_outside_fraction"] <= 0.10)
+    row["passed"] = (
+        not row["error"]
+        and row["non_finite"] == 0
+        and row["theta_outside_box"] == 0
+        and row["weights_below_min"] == 0
+        and row["max_speed_ratio"] <= 2.0
+        and row["max_outside_fraction"] <= 0.10
+    )
     row["wall_time_s"] = time.perf_counter() - started
     return row
 
@@ -94,7 +116,9 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m baselines.stress", description=__doc__.split("\n")[0])
     parser.add_argument("--scenarios", default="still_water,default,gauss_markov,zuo2016")
     parser.add_argument("--seeds", type=int, default=200)
-    parser.add_argument("--first-seed", type=int, default=1000, help="seeds first-seed … (default 1000, apart from the evaluation's)")
+    parser.add_argument(
+        "--first-seed", type=int, default=1000, help="seeds first-seed … (default 1000, apart from the evaluation's)"
+    )
     parser.add_argument("--max-cycles", type=int, default=None, help="decisions per episode (default: the scenario's)")
     parser.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1))
     parser.add_argument("--out", type=Path, default=Path("outputs/stress"))
@@ -104,8 +128,9 @@ def main(argv: list[str] | None = None) -> int:
     from baselines.episodes import single_blas_thread
 
     scenarios = [s.strip() for s in args.scenarios.split(",") if s.strip()]
-    jobs = [(s, seed, args.max_cycles) for s in scenarios
-            for seed in range(args.first_seed, args.first_seed + args.seeds)]
+    jobs = [
+        (s, seed, args.max_cycles) for s in scenarios for seed in range(args.first_seed, args.first_seed + args.seeds)
+    ]
     rows = []
     started = time.perf_counter()
     with ProcessPoolExecutor(max_workers=args.workers, initializer=single_blas_thread) as pool:
@@ -118,10 +143,13 @@ def main(argv: list[str] | None = None) -> int:
         writer = csv.DictWriter(handle, fieldnames=list(rows[0]))
         writer.writeheader()
         writer.writerows(rows)
-    lines = [f"# Stress test of the adaptive controller ({time.perf_counter() - started:.0f} s on {args.workers} workers)", "",
-             "| scenario | episodes | decisions each | passed | exceptions | non-finite | Θ̂ outside box | â < a_min | "
-             "max speed / full-thrust speed | max distance outside Q / side | max abs(Θ̂)/bound | median H_end/H_start |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    lines = [
+        f"# Stress test of the adaptive controller ({time.perf_counter() - started:.0f} s on {args.workers} workers)",
+        "",
+        "| scenario | episodes | decisions each | passed | exceptions | non-finite | Θ̂ outside box | â < a_min | "
+        "max speed / full-thrust speed | max distance outside Q / side | max abs(Θ̂)/bound | median H_end/H_start |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
     for scenario in scenarios:
         chunk = [r for r in rows if r["scenario"] == scenario]
         finals = np.array([r["final_cost_over_initial"] for r in chunk], dtype=float)
@@ -130,8 +158,10 @@ def main(argv: list[str] | None = None) -> int:
             f"{sum(r['passed'] for r in chunk)} | {sum(bool(r['error']) for r in chunk)} | "
             f"{sum(r['non_finite'] > 0 for r in chunk)} | {sum(r['theta_outside_box'] > 0 for r in chunk)} | "
             f"{sum(r['weights_below_min'] > 0 for r in chunk)} | {max(r['max_speed_ratio'] for r in chunk):.3f} | "
-            f"{max(r['max_outside_fraction'] for r in chunk):.4f} | {max(r['max_abs_theta_over_bound'] for r in chunk):.3f} | "
-            f"{np.nanmedian(finals):.3f} |")
+            f"{max(r['max_outside_fraction'] for r in chunk):.4f} | "
+            f"{max(r['max_abs_theta_over_bound'] for r in chunk):.3f} | "
+            f"{np.nanmedian(finals):.3f} |"
+        )
     errors = [r for r in rows if r["error"]]
     if errors:
         lines += ["", "Exceptions:"] + [f"- {r['scenario']} seed {r['seed']}: {r['error']}" for r in errors[:20]]

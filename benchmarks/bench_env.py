@@ -42,8 +42,9 @@ def numba_threads() -> int:
     return int(numba.config.NUMBA_NUM_THREADS)
 
 
-def bench_single(seconds: float = 3.0, seed: int = 0, scenario: str = "default", grid_cells: int = 64,
-                 n_vessels: int = 8) -> Any:
+def bench_single(
+    seconds: float = 3.0, seed: int = 0, scenario: str = "default", grid_cells: int = 64, n_vessels: int = 8
+) -> Any:
     """The single env through :func:`benchmarks.peers.measure_parallel_env` (MPE2's protocol)."""
     from benchmarks.peers import measure_parallel_env
     from flowcov_env import parallel_env
@@ -52,15 +53,27 @@ def bench_single(seconds: float = 3.0, seed: int = 0, scenario: str = "default",
         return parallel_env(scenario=scenario, grid_cells=grid_cells, n_vessels=n_vessels)
 
     make().reset(seed=seed)  # compile / load the kernels before the clock starts
-    return measure_parallel_env(make, seconds=seconds, seed=seed,
-                                name=f"flowcov single env ({scenario}, n={n_vessels}, {grid_cells}²)")
+    return measure_parallel_env(
+        make, seconds=seconds, seed=seed, name=f"flowcov single env ({scenario}, n={n_vessels}, {grid_cells}²)"
+    )
 
 
-def bench_batched(num_envs: int = 64, grid_cells: int = 32, n_vessels: int = 8, seconds: float = 3.0, seed: int = 0,
-                  scenario: str = "default", warmup_s: float = 0.5, min_steps: int = 3, parallel: bool | None = None,
-                  name: str | None = None, overrides: dict[str, Any] | None = None) -> Any:
+def bench_batched(
+    num_envs: int = 64,
+    grid_cells: int = 32,
+    n_vessels: int = 8,
+    seconds: float = 3.0,
+    seed: int = 0,
+    scenario: str = "default",
+    warmup_s: float = 0.5,
+    min_steps: int = 3,
+    parallel: bool | None = None,
+    name: str | None = None,
+    overrides: dict[str, Any] | None = None,
+) -> Any:
     """The batched env under uniformly random actions (a pool of 16 pre-generated batch actions);
-    ``overrides`` are scenario keyword overrides (e.g. ``{"metric": {"fixed_point_iterations": 0}}``)."""
+    ``overrides`` are scenario keyword overrides (e.g. ``{"metric": {"fixed_point_iterations": 0}}``).
+    """
     import numpy as np
 
     from benchmarks import peers
@@ -68,8 +81,9 @@ def bench_batched(num_envs: int = 64, grid_cells: int = 32, n_vessels: int = 8, 
     from flowcov_env.batched import BatchedFlowCoverageEnv
 
     probe = _RssProbe()
-    env = BatchedFlowCoverageEnv(num_envs, scenario=scenario, grid_cells=grid_cells, n_vessels=n_vessels,
-                                 parallel=parallel, **(overrides or {}))
+    env = BatchedFlowCoverageEnv(
+        num_envs, scenario=scenario, grid_cells=grid_cells, n_vessels=n_vessels, parallel=parallel, **(overrides or {})
+    )
     clock = time.perf_counter
     t0 = clock()
     env.reset(seed=seed)
@@ -107,17 +121,26 @@ def bench_batched(num_envs: int = 64, grid_cells: int = 32, n_vessels: int = 8, 
         batch=num_envs,
         reset_ms=reset_ms,
         peak_rss_mb=peak,
-        note=(f"{batch_steps} batch steps in {elapsed:.2f} s ({1e6 * elapsed / (batch_steps * num_envs):.1f} µs "
-              f"per env-step), parallel={env.parallel}; reset {1000.0 * reset_ms / num_envs:.1f} µs/env "
-              f"amortised; {load}"),
+        note=(
+            f"{batch_steps} batch steps in {elapsed:.2f} s ({1e6 * elapsed / (batch_steps * num_envs):.1f} µs "
+            f"per env-step), parallel={env.parallel}; reset {1000.0 * reset_ms / num_envs:.1f} µs/env "
+            f"amortised; {load}"
+        ),
     )
 
 
-def bench_breakdown(num_envs: int = 1024, grid_cells: int = 32, scenario: str = "default", parallel: bool = False,
-                    seconds: float = 3.0, seed: int = 0) -> dict[str, float]:
+def bench_breakdown(
+    num_envs: int = 1024,
+    grid_cells: int = 32,
+    scenario: str = "default",
+    parallel: bool = False,
+    seconds: float = 3.0,
+    seed: int = 0,
+) -> dict[str, float]:
     """Where one batched step's time goes: ms per call of the integrator, the partition and the
     observation (each called on the state of a running episode, as ``step`` calls them) and of the whole
-    ``step``; "rest" is the step minus the three (rewards, bookkeeping, infos)."""
+    ``step``; "rest" is the step minus the three (rewards, bookkeeping, infos).
+    """
     import numpy as np
 
     from flowcov_env import core
@@ -132,8 +155,9 @@ def bench_breakdown(num_envs: int = 1024, grid_cells: int = 32, scenario: str = 
     sim = env.simulation
     model = sim.model
     stages = {
-        "integrate": lambda: core.integrate(model, sim.eta, sim.nu, sim.coefficients, actions[0], sim.current_state,
-                                            sim.time, parallel=env.parallel),
+        "integrate": lambda: core.integrate(
+            model, sim.eta, sim.nu, sim.coefficients, actions[0], sim.current_state, sim.time, parallel=env.parallel
+        ),
         "partition": sim.partition,
         "observe": sim.observe,
         "step": lambda: env.step(actions[1]),
@@ -151,11 +175,14 @@ def bench_breakdown(num_envs: int = 1024, grid_cells: int = 32, scenario: str = 
     return timings
 
 
-def bench_iteration_floor(num_envs: int = 1024, grid_cells: int = 32, seconds: float = 2.0, seed: int = 0) -> dict[str, float]:
+def bench_iteration_floor(
+    num_envs: int = 1024, grid_cells: int = 32, seconds: float = 2.0, seed: int = 0
+) -> dict[str, float]:
     """The arithmetic floor of the warped partition: for every point of every copy, one vessel's
     frozen-current time T₀ and the default scenario's three fixed-point iterations on a fixed panel (two
     degree-5 polynomials, a square root and a division each), in one vectorised loop, nothing else (no
-    pruning, no other vessel, no sums). Returns ms per call of B × cells points, and ns per point."""
+    pruning, no other vessel, no sums). Returns ms per call of B × cells points, and ns per point.
+    """
     import numpy as np
 
     from flowcov_env import kernels
@@ -209,7 +236,9 @@ def _fmt(x: float, digits: int = 0) -> str:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m benchmarks", description=__doc__.split("\n")[0])
     parser.add_argument("--quick", action="store_true", help="smoke test: short windows, fewer configurations")
-    parser.add_argument("--seconds", type=float, default=None, help="timed window per measurement (default 3, quick 0.5)")
+    parser.add_argument(
+        "--seconds", type=float, default=None, help="timed window per measurement (default 3, quick 0.5)"
+    )
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--no-peers", action="store_true", help="skip MPE2 and VMAS")
     parser.add_argument("--in-process", action="store_true", help="no worker processes (memory figures polluted)")
@@ -241,21 +270,44 @@ def main(argv: list[str] | None = None) -> int:
     threads = numba_threads()
     threaded = still_threaded = None
     if threads > 1:
-        threaded = measure("flowcov", "bench_batched", num_envs=batches[-1], grid_cells=32, parallel=True,
-                           name=f"flowcov batched (B={batches[-1]}, default, 32², {threads} threads)")
-        still_threaded = measure("flowcov", "bench_batched", num_envs=batches[-1], grid_cells=32, parallel=True,
-                                 scenario="still_water",
-                                 name=f"flowcov batched (B={batches[-1]}, still_water, 32², {threads} threads)")
+        threaded = measure(
+            "flowcov",
+            "bench_batched",
+            num_envs=batches[-1],
+            grid_cells=32,
+            parallel=True,
+            name=f"flowcov batched (B={batches[-1]}, default, 32², {threads} threads)",
+        )
+        still_threaded = measure(
+            "flowcov",
+            "bench_batched",
+            num_envs=batches[-1],
+            grid_cells=32,
+            parallel=True,
+            scenario="still_water",
+            name=f"flowcov batched (B={batches[-1]}, still_water, 32², {threads} threads)",
+        )
     # the default with the current frozen at t over each trip (MODEL.md §4's other reading; no fixed point)
     frozen_metric = {"metric": {"fixed_point_iterations": 0}}
-    frozen = measure("flowcov", "bench_batched", num_envs=batches[-1], grid_cells=32, overrides=frozen_metric,
-                     name=f"flowcov batched (B={batches[-1]}, default with frozen current, 32²)")
+    frozen = measure(
+        "flowcov",
+        "bench_batched",
+        num_envs=batches[-1],
+        grid_cells=32,
+        overrides=frozen_metric,
+        name=f"flowcov batched (B={batches[-1]}, default with frozen current, 32²)",
+    )
     frozen_threaded = None
     if threads > 1:
-        frozen_threaded = measure("flowcov", "bench_batched", num_envs=batches[-1], grid_cells=32, parallel=True,
-                                  overrides=frozen_metric,
-                                  name=f"flowcov batched (B={batches[-1]}, default with frozen current, 32², "
-                                       f"{threads} threads)")
+        frozen_threaded = measure(
+            "flowcov",
+            "bench_batched",
+            num_envs=batches[-1],
+            grid_cells=32,
+            parallel=True,
+            overrides=frozen_metric,
+            name=f"flowcov batched (B={batches[-1]}, default with frozen current, 32², {threads} threads)",
+        )
     mpe = vmas = None
     if not args.no_peers:
         mpe = measure("peer", "bench_mpe2_simple_spread", n_agents=8)
@@ -268,41 +320,77 @@ def main(argv: list[str] | None = None) -> int:
     vessel_counts = [4, 8] if quick else [4, 8, 16, 32]
     grid_sizes = [32, 64] if quick else [32, 64, 128]
     for n in vessel_counts:
-        scaling.append((n, 64, _run(("bench_batched", {**base, "num_envs": 64, "grid_cells": 64, "n_vessels": n,
-                                                       "name": f"scaling n={n} 64²"}), args.in_process, 600)))
+        scaling.append(
+            (
+                n,
+                64,
+                _run(
+                    (
+                        "bench_batched",
+                        {**base, "num_envs": 64, "grid_cells": 64, "n_vessels": n, "name": f"scaling n={n} 64²"},
+                    ),
+                    args.in_process,
+                    600,
+                ),
+            )
+        )
     for grid in grid_sizes:
         if grid == 64:
             continue
-        scaling.append((8, grid, _run(("bench_batched", {**base, "num_envs": 64, "grid_cells": grid, "n_vessels": 8,
-                                                          "name": f"scaling n=8 {grid}²"}), args.in_process, 600)))
+        scaling.append(
+            (
+                8,
+                grid,
+                _run(
+                    (
+                        "bench_batched",
+                        {**base, "num_envs": 64, "grid_cells": grid, "n_vessels": 8, "name": f"scaling n=8 {grid}²"},
+                    ),
+                    args.in_process,
+                    600,
+                ),
+            )
+        )
 
     breakdowns: list[tuple[str, dict[str, float]]] = []
     if not quick:
-        for label, kwargs in (("default, 1 thread", {}), (f"default, {threads} threads", {"parallel": True}),
-                              ("still_water, 1 thread", {"scenario": "still_water"})):
+        for label, kwargs in (
+            ("default, 1 thread", {}),
+            (f"default, {threads} threads", {"parallel": True}),
+            ("still_water, 1 thread", {"scenario": "still_water"}),
+        ):
             if "threads" in label and threads <= 1:
                 continue
             job = {"seconds": seconds, "seed": args.seed, "num_envs": batches[-1], "grid_cells": 32, **kwargs}
             if args.in_process:
                 breakdowns.append((label, bench_breakdown(**job)))
             else:
-                breakdowns.append((label, peers.run_in_subprocess("benchmarks.bench_env:bench_breakdown", job,
-                                                                  timeout=600)["result"]))
+                breakdowns.append(
+                    (label, peers.run_in_subprocess("benchmarks.bench_env:bench_breakdown", job, timeout=600)["result"])
+                )
 
     floor = None
     if not quick:
         job = {"seconds": min(seconds, 2.0), "seed": args.seed, "num_envs": batches[-1], "grid_cells": 32}
-        floor = (bench_iteration_floor(**job) if args.in_process else
-                 peers.run_in_subprocess("benchmarks.bench_env:bench_iteration_floor", job, timeout=600)["result"])
+        floor = (
+            bench_iteration_floor(**job)
+            if args.in_process
+            else peers.run_in_subprocess("benchmarks.bench_env:bench_iteration_floor", job, timeout=600)["result"]
+        )
 
     # ------------------------------------------------------------------ report
-    lines = ["| env | agents | batch | env-steps/s | agent-steps/s | × MPE2 (env-steps) | × VMAS (agent-steps) "
-             "| reset ms | peak RSS MiB |", "|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    lines = [
+        "| env | agents | batch | env-steps/s | agent-steps/s | × MPE2 (env-steps) | × VMAS (agent-steps) "
+        "| reset ms | peak RSS MiB |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|",
+    ]
     for _, r in rows:
         to_mpe = f"{r.env_steps_per_s / mpe.env_steps_per_s:.1f}" if mpe else "n/a"
         to_vmas = f"{r.agent_steps_per_s / vmas.agent_steps_per_s:.2f}" if vmas else "n/a"
-        lines.append(f"| {r.name} | {r.n_agents} | {r.batch} | {_fmt(r.env_steps_per_s)} | {_fmt(r.agent_steps_per_s)} "
-                     f"| {to_mpe} | {to_vmas} | {_fmt(r.reset_ms, 2)} | {_fmt(r.peak_rss_mb, 1)} |")
+        lines.append(
+            f"| {r.name} | {r.n_agents} | {r.batch} | {_fmt(r.env_steps_per_s)} | {_fmt(r.agent_steps_per_s)} "
+            f"| {to_mpe} | {to_vmas} | {_fmt(r.reset_ms, 2)} | {_fmt(r.peak_rss_mb, 1)} |"
+        )
     for name in skipped:
         lines.append(f"| {name} | | | skipped | | | | | |")
     print("\n".join(lines))
@@ -319,29 +407,44 @@ def main(argv: list[str] | None = None) -> int:
         print("| configuration | integrate | partition | observe | rest | whole step |")
         print("|---|---:|---:|---:|---:|---:|")
         for label, t in breakdowns:
-            print(f"| {label} | {t['integrate']:.2f} | {t['partition']:.2f} | {t['observe']:.2f} | {t['rest']:.2f} "
-                  f"| {t['step']:.2f} |")
+            print(
+                f"| {label} | {t['integrate']:.2f} | {t['partition']:.2f} | {t['observe']:.2f} | {t['rest']:.2f} "
+                f"| {t['step']:.2f} |"
+            )
     if floor:
-        print(f"\nArithmetic floor of the warped partition at B = {batches[-1]:,}, 32² (one vessel's T₀ and three "
-              f"fixed-point iterations at every point, one core, nothing else): {floor['ms_per_call']:.1f} ms per call, "
-              f"{floor['ns_per_point']:.1f} ns per point")
+        print(
+            f"\nArithmetic floor of the warped partition at B = {batches[-1]:,}, 32² (one vessel's T₀ and three "
+            f"fixed-point iterations at every point, one core, nothing else): {floor['ms_per_call']:.1f} ms per call, "
+            f"{floor['ns_per_point']:.1f} ns per point"
+        )
     targets = []
     if mpe and single:
         targets.append(f"single env / MPE2 = {single.env_steps_per_s / mpe.env_steps_per_s:.1f}× (target ≥ 5×)")
     if vmas and batched.get((1024, 32)):
-        targets.append(f"batched 1,024 × 8 at 32² / VMAS = {batched[(1024, 32)].agent_steps_per_s / vmas.agent_steps_per_s:.2f}× "
-                       f"agent-steps/s (target ≥ 2×)")
+        targets.append(
+            f"batched 1,024 × 8 at 32² / VMAS = {batched[(1024, 32)].agent_steps_per_s / vmas.agent_steps_per_s:.2f}× "
+            f"agent-steps/s (target ≥ 2×)"
+        )
     if vmas and still:
-        targets.append(f"batched {still.batch:,} × 8 at 32², still_water (Euclidean) / VMAS = "
-                       f"{still.agent_steps_per_s / vmas.agent_steps_per_s:.2f}× agent-steps/s")
+        targets.append(
+            f"batched {still.batch:,} × 8 at 32², still_water (Euclidean) / VMAS = "
+            f"{still.agent_steps_per_s / vmas.agent_steps_per_s:.2f}× agent-steps/s"
+        )
     if vmas and frozen:
-        targets.append(f"batched {frozen.batch:,} × 8 at 32², default with frozen current / VMAS = "
-                       f"{frozen.agent_steps_per_s / vmas.agent_steps_per_s:.2f}× agent-steps/s")
-    for label, r in (("default (warped)", threaded), ("still_water (Euclidean)", still_threaded),
-                     ("default with frozen current", frozen_threaded)):
+        targets.append(
+            f"batched {frozen.batch:,} × 8 at 32², default with frozen current / VMAS = "
+            f"{frozen.agent_steps_per_s / vmas.agent_steps_per_s:.2f}× agent-steps/s"
+        )
+    for label, r in (
+        ("default (warped)", threaded),
+        ("still_water (Euclidean)", still_threaded),
+        ("default with frozen current", frozen_threaded),
+    ):
         if vmas and r:
-            targets.append(f"batched {r.batch:,} × 8 at 32², {label}, {threads} threads / VMAS = "
-                           f"{r.agent_steps_per_s / vmas.agent_steps_per_s:.2f}× agent-steps/s")
+            targets.append(
+                f"batched {r.batch:,} × 8 at 32², {label}, {threads} threads / VMAS = "
+                f"{r.agent_steps_per_s / vmas.agent_steps_per_s:.2f}× agent-steps/s"
+            )
     print()
     for line in targets:
         print(f"- {line}")
@@ -350,8 +453,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"- **{r.name}**: {r.note}")
     for name, reason in skipped.items():
         print(f"- **{name}**: skipped: {reason}")
-    print(f"- peak RSS: a fresh spawned worker's high-water mark minus its bare-interpreter RSS (imports included)"
-          if not args.in_process else "- peak RSS: in-process high-water-mark increase (polluted by earlier runs)")
+    print(
+        "- peak RSS: a fresh spawned worker's high-water mark minus its bare-interpreter RSS (imports included)"
+        if not args.in_process
+        else "- peak RSS: in-process high-water-mark increase (polluted by earlier runs)"
+    )
     print(f"- whole run: {time.perf_counter() - started:.0f} s")
     return 0
 

@@ -81,9 +81,17 @@ def measure(scenario: str, n_envs: int, timesteps: int, env_kwargs: dict, thread
         steps = model.num_timesteps - start_steps
     finally:
         venv.close()
-    return {"n_envs": n_envs, "rows": venv.num_envs, "threads": threads, "agent_steps": steps, "seconds": elapsed,
-            "agent_steps_per_s": steps / elapsed, "rollout_share": timer.rollout_seconds / elapsed,
-            "env_share": timer.env_seconds / elapsed, "update_share": 1.0 - timer.rollout_seconds / elapsed}
+    return {
+        "n_envs": n_envs,
+        "rows": venv.num_envs,
+        "threads": threads,
+        "agent_steps": steps,
+        "seconds": elapsed,
+        "agent_steps_per_s": steps / elapsed,
+        "rollout_share": timer.rollout_seconds / elapsed,
+        "env_share": timer.env_seconds / elapsed,
+        "update_share": 1.0 - timer.rollout_seconds / elapsed,
+    }
 
 
 def main(argv: Sequence[str] | None = None) -> list[dict]:
@@ -92,14 +100,21 @@ def main(argv: Sequence[str] | None = None) -> list[dict]:
     parser.add_argument("--n-envs", nargs="+", type=int, default=[8, 32, 64], help="env copies")
     parser.add_argument("--threads", nargs="+", type=int, default=[1, 2], help="torch threads")
     parser.add_argument("--timesteps", type=int, default=600_000, help="timed agent-steps per configuration")
-    parser.add_argument("--env-kwargs", nargs="*", default=[], metavar="KEY=VALUE",
-                        help="overrides on top of the YAML's env_kwargs (values by yaml.safe_load)")
+    parser.add_argument(
+        "--env-kwargs",
+        nargs="*",
+        default=[],
+        metavar="KEY=VALUE",
+        help="overrides on top of the YAML's env_kwargs (values by yaml.safe_load)",
+    )
     args = parser.parse_args(argv)
     env_kwargs = parse_key_values(args.env_kwargs)
     hyper = load_hyperparams("ppo", args.scenario)
-    print(f"PPO training throughput, scenario {args.scenario!r}, env_kwargs "
-          f"{ {**(hyper.get('env_kwargs') or {}), **env_kwargs} }, n_steps {hyper.get('n_steps')} per row, "
-          f"{hyper.get('n_epochs')} epochs, batch {hyper.get('batch_size')}")
+    print(
+        f"PPO training throughput, scenario {args.scenario!r}, env_kwargs "
+        f"{ {**(hyper.get('env_kwargs') or {}), **env_kwargs} }, n_steps {hyper.get('n_steps')} per row, "
+        f"{hyper.get('n_epochs')} epochs, batch {hyper.get('batch_size')}"
+    )
     print()
     print("| env copies | rows | torch threads | agent-steps/s | rollout (env) | update | timed agent-steps | s |")
     print("|---:|---:|---:|---:|---:|---:|---:|---:|")
@@ -108,9 +123,12 @@ def main(argv: Sequence[str] | None = None) -> list[dict]:
         for threads in args.threads:
             r = measure(args.scenario, n_envs, args.timesteps, env_kwargs, threads)
             results.append(r)
-            print(f"| {r['n_envs']} | {r['rows']} | {r['threads']} | {r['agent_steps_per_s']:,.0f} | "
-                  f"{r['rollout_share']:.0%} ({r['env_share']:.0%}) | {r['update_share']:.0%} | {r['agent_steps']:,} | "
-                  f"{r['seconds']:.1f} |", flush=True)
+            print(
+                f"| {r['n_envs']} | {r['rows']} | {r['threads']} | {r['agent_steps_per_s']:,.0f} | "
+                f"{r['rollout_share']:.0%} ({r['env_share']:.0%}) | {r['update_share']:.0%} | {r['agent_steps']:,} | "
+                f"{r['seconds']:.1f} |",
+                flush=True,
+            )
     return results
 
 

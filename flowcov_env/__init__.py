@@ -41,7 +41,9 @@ ENV_IDS = {
 def _register() -> None:
     for env_id, scenario in ENV_IDS.items():
         if env_id not in pettingzoo.parallel_registry:
-            pettingzoo.register("parallel", env_id, entry_point="flowcov_env.env:parallel_env", kwargs={"scenario": scenario})
+            pettingzoo.register(
+                "parallel", env_id, entry_point="flowcov_env.env:parallel_env", kwargs={"scenario": scenario}
+            )
         if env_id not in pettingzoo.aec_registry:
             pettingzoo.register("aec", env_id, entry_point="flowcov_env.env:env", kwargs={"scenario": scenario})
 

@@ -26,7 +26,8 @@ try:  # pragma: no cover - exercised by the environment, not by a test
 
     def njit(*args: Any, **kwargs: Any) -> Any:
         """``numba.njit`` with ``cache=True`` and numpy's error model (x/0 is ±inf or nan, as in the numpy
-        references, and no division check stands in the way of vectorisation) by default."""
+        references, and no division check stands in the way of vectorisation) by default.
+        """
         kwargs.setdefault("cache", True)
         kwargs.setdefault("error_model", "numpy")
         return _numba.njit(*args, **kwargs)

@@ -66,8 +66,14 @@ class BatchedFlowCoverageEnv:
 
     metadata = {"name": "flowcov_v0_batched", "is_parallelizable": True}
 
-    def __init__(self, num_envs: int, scenario: str | ScenarioConfig = "default", max_cycles: int | None = None,
-                 parallel: bool | None = None, **overrides: Any) -> None:
+    def __init__(
+        self,
+        num_envs: int,
+        scenario: str | ScenarioConfig = "default",
+        max_cycles: int | None = None,
+        parallel: bool | None = None,
+        **overrides: Any,
+    ) -> None:
         if isinstance(num_envs, bool) or not (isinstance(num_envs, (int, np.integer)) and num_envs >= 1):
             raise ValueError(f"num_envs must be an integer ≥ 1, got {num_envs!r}")
         self.num_envs = int(num_envs)
@@ -95,8 +101,9 @@ class BatchedFlowCoverageEnv:
         return self.single_action_space
 
     # ------------------------------------------------------------------ episodes
-    def reset(self, seed: int | Sequence[int | None] | None = None,
-              options: dict | None = None) -> tuple[NDArray[np.float32], dict[str, Any]]:
+    def reset(
+        self, seed: int | Sequence[int | None] | None = None, options: dict | None = None
+    ) -> tuple[NDArray[np.float32], dict[str, Any]]:
         """Reset every copy: ``seed`` s seeds copy k with s + k; a list gives one seed (or None) per copy."""
         self.simulation.reset(self._seeds(seed))
         self._started = True
@@ -113,8 +120,9 @@ class BatchedFlowCoverageEnv:
             raise ValueError(f"seed must be an int or a list of {self.num_envs} seeds, got {len(seeds)}")
         return seeds
 
-    def step(self, actions: FloatArray) -> tuple[NDArray[np.float32], FloatArray, NDArray[np.bool_],
-                                                 NDArray[np.bool_], dict[str, Any]]:
+    def step(
+        self, actions: FloatArray
+    ) -> tuple[NDArray[np.float32], FloatArray, NDArray[np.bool_], NDArray[np.bool_], dict[str, Any]]:
         """One env step of every copy; ``actions`` (B, n, 2) in [−1, 1] (clipped; NaN/inf refused)."""
         if not self._started:
             raise RuntimeError("call reset() before step()")
@@ -139,7 +147,8 @@ class BatchedFlowCoverageEnv:
 
     def step_dict(self, actions: dict[str, FloatArray]) -> tuple[dict, dict, dict, dict, dict[str, Any]]:
         """:meth:`step` with PettingZoo-style dicts: agent → (B, 2) actions in, agent → (B, ...) arrays out
-        (observations (B, obs_dim), rewards, terminations, truncations (B,)); infos as in :meth:`step`."""
+        (observations (B, obs_dim), rewards, terminations, truncations (B,)); infos as in :meth:`step`.
+        """
         missing = [a for a in self.possible_agents if a not in actions]
         extra = [a for a in actions if a not in self.possible_agents]
         if missing or extra:
@@ -147,9 +156,13 @@ class BatchedFlowCoverageEnv:
         stacked = np.stack([np.asarray(actions[a], dtype=np.float64) for a in self.possible_agents], axis=1)
         obs, rewards, terminated, truncated, infos = self.step(stacked)
         agents = self.possible_agents
-        return ({a: obs[:, i] for i, a in enumerate(agents)}, {a: rewards[:, i] for i, a in enumerate(agents)},
-                {a: terminated[:, i] for i, a in enumerate(agents)}, {a: truncated[:, i] for i, a in enumerate(agents)},
-                infos)
+        return (
+            {a: obs[:, i] for i, a in enumerate(agents)},
+            {a: rewards[:, i] for i, a in enumerate(agents)},
+            {a: terminated[:, i] for i, a in enumerate(agents)},
+            {a: truncated[:, i] for i, a in enumerate(agents)},
+            infos,
+        )
 
     def state(self) -> NDArray[np.float32]:
         """Global state of every copy, (B, state_dim) (the single env's :meth:`state` per row)."""

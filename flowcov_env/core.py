@@ -136,7 +136,8 @@ class StepModel:
 
     def prefetch(self) -> None:
         """Fill the time caches (currents at the RK4 stages, w(t), the partition's panels) for every
-        decision time of an episode at once, for a stateless current; a no-op after the first call."""
+        decision time of an episode at once, for a stateless current; a no-op after the first call.
+        """
         config = self.config
         if self.cache.get("prefetched") or not self.use_kernels or not config.current.is_uniform:
             return
@@ -153,8 +154,8 @@ class StepModel:
         stages = _stage_currents_now(config.current, none, times, h, config.physics_substeps)
         w = np.asarray(config.current.uniform_velocity(none, times)).reshape(-1, 2)
         for k, value in enumerate(times.tolist()):
-            self.cache[("stages", value)] = np.ascontiguousarray(stages[k:k + 1])
-            self.cache[("w", value)] = np.ascontiguousarray(w[k:k + 1])
+            self.cache[("stages", value)] = np.ascontiguousarray(stages[k : k + 1])
+            self.cache[("w", value)] = np.ascontiguousarray(w[k : k + 1])
         if self.fast_partition is not None:
             self.fast_partition.prefetch(times)
 
@@ -185,13 +186,16 @@ def draw_episode(model: StepModel, rng: np.random.Generator) -> EpisodeStart:
 
 def draw_episodes(model: StepModel, rngs: list[np.random.Generator]) -> list[EpisodeStart]:
     """:func:`draw_episode` for each generator (the same draws, in the same order, from each), with the
-    density of every episode on the grid computed in one pass over all of them (same values)."""
+    density of every episode on the grid computed in one pass over all of them (same values).
+    """
     starts = [_draw(model, rng) for rng in rngs]
     if not starts:
         return starts
-    grids = grid_density(model, np.stack([s.kernel_centres for s in starts]), np.stack([s.kernel_weights for s in starts]))
+    grids = grid_density(
+        model, np.stack([s.kernel_centres for s in starts]), np.stack([s.kernel_weights for s in starts])
+    )
     scale = model.grid.cell_area * model.area / model.config.n_vessels
-    for start, density_grid in zip(starts, grids):
+    for start, density_grid in zip(starts, grids, strict=True):
         start.density_grid = density_grid
         start.cost_reference = float(density_grid.sum() * scale)
         start.density_peak = float(density_grid.max())
@@ -225,14 +229,16 @@ def _draw(model: StepModel, rng: np.random.Generator) -> EpisodeStart:
 
 def grid_density(model: StepModel, centres: FloatArray, weights: FloatArray) -> FloatArray:
     """φ on the grid, (B, C), for kernel centres (B, m, 2) and weights (B, m); each copy's values do not
-    depend on the others (the compiled kernel sums point by point; the numpy path goes copy by copy)."""
+    depend on the others (the compiled kernel sums point by point; the numpy path goes copy by copy).
+    """
     points = model.grid_points
     if model.use_kernels:
         out = np.empty((centres.shape[0], points.shape[0]))
-        mixture_density_kernel(np.broadcast_to(points, (centres.shape[0],) + points.shape), centres, model.sigmas,
-                               weights, out)
+        mixture_density_kernel(
+            np.broadcast_to(points, (centres.shape[0],) + points.shape), centres, model.sigmas, weights, out
+        )
         return out
-    return np.stack([mixture_density(points, c, model.sigmas, w) for c, w in zip(centres, weights)])
+    return np.stack([mixture_density(points, c, model.sigmas, w) for c, w in zip(centres, weights, strict=True)])
 
 
 def integrate(
@@ -270,13 +276,28 @@ def integrate(
         eta_out, nu_out, tau_mean = np.empty_like(eta), np.empty_like(nu), np.empty(action.shape)
         sound = np.empty(action.shape[:-1], dtype=np.bool_)
         run = integrate_uniform_parallel if parallel and eta.shape[0] > 1 else integrate_uniform_kernel
-        run(eta, nu, coefficients, tau, setpoint, velocity,
-            config.vessel.coefficients, float(config.tracking_gain), model.action_scale,
-            _stage_currents(model, current_state, t, h, config.physics_substeps), h,
-            model.speed_limit, eta_out, nu_out, tau_mean, sound)
+        run(
+            eta,
+            nu,
+            coefficients,
+            tau,
+            setpoint,
+            velocity,
+            config.vessel.coefficients,
+            float(config.tracking_gain),
+            model.action_scale,
+            _stage_currents(model, current_state, t, h, config.physics_substeps),
+            h,
+            model.speed_limit,
+            eta_out,
+            nu_out,
+            tau_mean,
+            sound,
+        )
     else:
-        eta_out, nu_out, tau_mean = _integrate_numpy(model, eta, nu, coefficients, tau, setpoint, current_state, t, h,
-                                                     velocity)
+        eta_out, nu_out, tau_mean = _integrate_numpy(
+            model, eta, nu, coefficients, tau, setpoint, current_state, t, h, velocity
+        )
         sound = state_is_sound(*np.moveaxis(eta_out, -1, 0), *np.moveaxis(nu_out, -1, 0), model.speed_limit)
     bad = ~sound
     np.mod(eta_out[..., 2] + math.pi, 2 * math.pi, out=eta_out[..., 2])
@@ -285,15 +306,17 @@ def integrate(
 
 
 def _stage_currents(model, current_state, t, h, substeps) -> FloatArray:
-    """w at the start, middle and end of every substep, (B, S, 3, 2), at the times RK4 evaluates it."""
+    """W at the start, middle and end of every substep, (B, S, 3, 2), at the times RK4 evaluates it."""
     current = model.config.current
-    return _by_time(model, "stages", current_state, t,
-                    lambda state, times: _stage_currents_now(current, state, times, h, substeps))
+    return _by_time(
+        model, "stages", current_state, t, lambda state, times: _stage_currents_now(current, state, times, h, substeps)
+    )
 
 
 def _by_time(model: StepModel, name: str, current_state: FloatArray, t: FloatArray, compute) -> FloatArray:
     """``compute(state, t)`` with a leading batch axis, cached by time for a stateless current (copies in
-    lockstep share one entry)."""
+    lockstep share one entry).
+    """
     if current_state.shape[-1] != 0 or not (t.shape[0] == 1 or t.min() == t.max()):
         return compute(current_state, t)
     key = (name, float(t[0]))
@@ -323,15 +346,17 @@ def _integrate_numpy(model, eta, nu, coefficients, tau, setpoint, current_state,
     with np.errstate(over="ignore", invalid="ignore"):  # a blow-up is detected and reported by the caller
         for substep in range(config.physics_substeps):
             if velocity:
-                tau = velocity_tracking_input(nu, setpoint, config.vessel.coefficients, config.tracking_gain,
-                                              model.action_scale)
+                tau = velocity_tracking_input(
+                    nu, setpoint, config.vessel.coefficients, config.tracking_gain, model.action_scale
+                )
             eta, nu = rk4_substep(eta, nu, tau, coefficients, current_at, t + substep * h, h)
             tau_sum = tau_sum + tau
     return eta, nu, tau_sum / config.physics_substeps
 
 
-def advance_current(model: StepModel, current_state: FloatArray, t: FloatArray,
-                    rngs: list[np.random.Generator]) -> FloatArray:
+def advance_current(
+    model: StepModel, current_state: FloatArray, t: FloatArray, rngs: list[np.random.Generator]
+) -> FloatArray:
     """The current's state one control period later, copy b drawing from ``rngs[b]``."""
     if current_state.shape[-1] == 0:
         return current_state  # deterministic currents carry no state and draw nothing
@@ -339,14 +364,21 @@ def advance_current(model: StepModel, current_state: FloatArray, t: FloatArray,
     return np.stack([current.advance(current_state[b], float(t[b]), dt, rngs[b]) for b in range(len(rngs))])
 
 
-def partition(model: StepModel, positions: FloatArray, density_grid: FloatArray, current_state: FloatArray,
-              t: FloatArray, parallel: bool = False) -> CellStatistics:
+def partition(
+    model: StepModel,
+    positions: FloatArray,
+    density_grid: FloatArray,
+    current_state: FloatArray,
+    t: FloatArray,
+    parallel: bool = False,
+) -> CellStatistics:
     """Labels, masses, centroids, cell costs of B copies (positions (B, n, 2) m, density (B, C), t (B,))."""
     if model.fast_partition is not None:
         return model.fast_partition(positions, density_grid, current_state, t, parallel=parallel)
     config = model.config
-    return partition_statistics(model.grid, positions, density_grid, config.metric, config.current, current_state, t,
-                                use_kernel=False)
+    return partition_statistics(
+        model.grid, positions, density_grid, config.metric, config.current, current_state, t, use_kernel=False
+    )
 
 
 def distance_outside(model: StepModel, positions: FloatArray) -> FloatArray:
@@ -356,8 +388,14 @@ def distance_outside(model: StepModel, positions: FloatArray) -> FloatArray:
     return np.hypot(excess[..., 0], excess[..., 1])
 
 
-def rewards(model: StepModel, cost: FloatArray, previous_cost: FloatArray, cell_costs: FloatArray,
-            positions: FloatArray, cost_reference: FloatArray) -> FloatArray:
+def rewards(
+    model: StepModel,
+    cost: FloatArray,
+    previous_cost: FloatArray,
+    cell_costs: FloatArray,
+    positions: FloatArray,
+    cost_reference: FloatArray,
+) -> FloatArray:
     """Per-vessel rewards (B, n) of the scenario's reward mode (env docstring, Rewards).
 
     Args:
@@ -395,8 +433,9 @@ def observation_scales(model: StepModel, density_peak: float | FloatArray) -> Ob
     )
 
 
-def measured_density(model: StepModel, positions: FloatArray, centres: FloatArray, weights: FloatArray,
-                     parallel: bool = False) -> FloatArray:
+def measured_density(
+    model: StepModel, positions: FloatArray, centres: FloatArray, weights: FloatArray, parallel: bool = False
+) -> FloatArray:
     """φ at each vessel (B, n) for per-copy kernels centres (B, m, 2) and weights (B, m)."""
     if model.use_kernels:
         out = np.empty(positions.shape[:-1])
@@ -428,9 +467,14 @@ def observe(
     phi = measured_density(model, positions, centres, weights, parallel)
     current = model.config.current
     if model.use_kernels:
-        w = current_now(model, current_state, t) if current.is_uniform else current.velocity(current_state, positions, t)
-        return build_observations_compiled(model.observation_layout, scales, eta, nu, w, phi, cycle, centroids,
-                                           parallel)
+        w = (
+            current_now(model, current_state, t)
+            if current.is_uniform
+            else current.velocity(current_state, positions, t)
+        )
+        return build_observations_compiled(
+            model.observation_layout, scales, eta, nu, w, phi, cycle, centroids, parallel
+        )
     w = current.velocity(current_state, positions, t)
     return build_observations(model.observation_layout, scales, eta, nu, w, phi, cycle, centroids)
 
@@ -438,8 +482,13 @@ def observe(
 def current_now(model: StepModel, current_state: FloatArray, t: FloatArray) -> FloatArray:
     """w(t) of a uniform current for every copy, (B, 2) m/s (cached by time for a stateless current)."""
     current = model.config.current
-    return _by_time(model, "w", current_state, t,
-                    lambda state, times: np.asarray(current.uniform_velocity(state, times)).reshape(-1, 2))
+    return _by_time(
+        model,
+        "w",
+        current_state,
+        t,
+        lambda state, times: np.asarray(current.uniform_velocity(state, times)).reshape(-1, 2),
+    )
 
 
 def _remember(cache: dict, key: Any, value: Any) -> Any:
@@ -462,7 +511,8 @@ def global_state(
 ) -> NDArray[np.float32]:
     """Global state (B, size) float32 laid out by :class:`~flowcov_env.observation.StateLayout`: the vessels
     (normalised as in their observations), the density's kernel centres and relative weights, w(t) / U and
-    the time fraction, each clipped to its bound."""
+    the time fraction, each clipped to its bound.
+    """
     batch = eta.shape[0]
     centre, half = np.asarray(scales.centre_m), np.asarray(scales.half_extent_m)
     positions = (eta[..., :2] - centre) / half
@@ -481,7 +531,7 @@ def global_state(
 
 
 def current_at_vessels(model: StepModel, current_state: FloatArray, positions: FloatArray, t: FloatArray) -> FloatArray:
-    """w at each vessel, (B, n, 2) m/s, for positions (B, n, 2) (a uniform current through the time cache)."""
+    """W at each vessel, (B, n, 2) m/s, for positions (B, n, 2) (a uniform current through the time cache)."""
     current = model.config.current
     if current.is_uniform:
         return np.broadcast_to(current_now(model, current_state, t)[:, None, :], positions.shape)
@@ -524,5 +574,10 @@ def waypoint_setpoints(model: StepModel, eta: FloatArray, targets: FloatArray, c
 
 def unbatched(stats: CellStatistics, index: int = 0) -> CellStatistics:
     """Copy ``index`` of batched statistics (views)."""
-    return CellStatistics(labels=stats.labels[index], masses=stats.masses[index], centroids=stats.centroids[index],
-                          cell_costs=stats.cell_costs[index], unreachable_mass=stats.unreachable_mass[index])
+    return CellStatistics(
+        labels=stats.labels[index],
+        masses=stats.masses[index],
+        centroids=stats.centroids[index],
+        cell_costs=stats.cell_costs[index],
+        unreachable_mass=stats.unreachable_mass[index],
+    )

@@ -61,9 +61,7 @@ class CurrentField(ABC):
         """State at t = 0 for ``batch_shape`` copies (deterministic currents carry no state)."""
         return np.zeros(batch_shape + (0,))
 
-    def advance(
-        self, state: FloatArray, t: FloatArray | float, dt: float, rng: np.random.Generator
-    ) -> FloatArray:
+    def advance(self, state: FloatArray, t: FloatArray | float, dt: float, rng: np.random.Generator) -> FloatArray:
         """State one control period ``dt`` (s) later; deterministic currents return it unchanged."""
         return state
 
@@ -72,9 +70,7 @@ class CurrentField(ABC):
         """w(t) in m/s, shape ``(*batch, 2)``."""
 
     @abstractmethod
-    def displacement(
-        self, state: FloatArray, t: FloatArray | float, durations: FloatArray
-    ) -> FloatArray:
+    def displacement(self, state: FloatArray, t: FloatArray | float, durations: FloatArray) -> FloatArray:
         """D(T) = ∫_t^{t+T} w(τ) dτ in m, shape ``(*durations.shape, 2)``.
 
         ``durations`` has the batch shape as its leading axes followed by any others.
@@ -85,7 +81,7 @@ class CurrentField(ABC):
         """An upper bound of ‖w(t)‖ (m/s) over 0 ≤ t ≤ ``horizon`` s."""
 
     def velocity(self, state: FloatArray, points: FloatArray, t: FloatArray | float) -> FloatArray:
-        """w at ``points`` (``(*batch, P, 2)``, m) and time ``t``: m/s, the shape of ``points``."""
+        """W at ``points`` (``(*batch, P, 2)``, m) and time ``t``: m/s, the shape of ``points``."""
         w = self.uniform_velocity(state, t)
         return np.broadcast_to(w[..., None, :], np.broadcast_shapes(points.shape, w[..., None, :].shape))
 
@@ -170,8 +166,12 @@ class ExponentialCurrent(CurrentField):
             raise ValueError(f"ExponentialCurrent.decay_rate must be ≥ 0, got {self.decay_rate}")
 
     def _coefficients(self) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
-        return (np.asarray(self.offset, float), np.asarray(self.amplitude, float),
-                np.asarray(self.decay_rate, float), np.asarray(self.slope, float))
+        return (
+            np.asarray(self.offset, float),
+            np.asarray(self.amplitude, float),
+            np.asarray(self.decay_rate, float),
+            np.asarray(self.slope, float),
+        )
 
     def uniform_velocity(self, state: FloatArray, t: FloatArray | float) -> FloatArray:
         c, a, b, s = self._coefficients()
@@ -224,8 +224,9 @@ class RotaryTidalCurrent(CurrentField):
 
     def uniform_velocity(self, state: FloatArray, t: FloatArray | float) -> FloatArray:
         angle = 2.0 * math.pi * np.asarray(t, dtype=np.float64) / self.period + self.phase
-        w = np.stack([self.mean[0] + self.amplitude * np.cos(angle),
-                      self.mean[1] + self.amplitude * np.sin(angle)], axis=-1)
+        w = np.stack(
+            [self.mean[0] + self.amplitude * np.cos(angle), self.mean[1] + self.amplitude * np.sin(angle)], axis=-1
+        )
         return np.broadcast_to(w, np.broadcast_shapes(w.shape, state.shape[:-1] + (2,))).copy()
 
     def displacement(self, state: FloatArray, t: FloatArray | float, durations: FloatArray) -> FloatArray:
@@ -234,8 +235,13 @@ class RotaryTidalCurrent(CurrentField):
         start = omega * _expand_time(t, durations.ndim) + self.phase
         end = start + omega * durations
         scale = self.amplitude / omega
-        return np.stack([self.mean[0] * durations + scale * (np.sin(end) - np.sin(start)),
-                         self.mean[1] * durations - scale * (np.cos(end) - np.cos(start))], axis=-1)
+        return np.stack(
+            [
+                self.mean[0] * durations + scale * (np.sin(end) - np.sin(start)),
+                self.mean[1] * durations - scale * (np.cos(end) - np.cos(start)),
+            ],
+            axis=-1,
+        )
 
     def max_speed(self, horizon: float) -> float:
         return float(math.hypot(*self.mean) + self.amplitude)

@@ -94,7 +94,9 @@ class DensityConfig:
             raise ValueError(f"DensityConfig.weights needs {m} values ≥ 0, not all 0, got {self.weights}")
         low, high = self.weight_range
         if not 0 <= low <= high or high <= 0:
-            raise ValueError(f"DensityConfig.weight_range must satisfy 0 ≤ low ≤ high, high > 0, got {self.weight_range}")
+            raise ValueError(
+                f"DensityConfig.weight_range must satisfy 0 ≤ low ≤ high, high > 0, got {self.weight_range}"
+            )
         if not 0 <= self.centre_jitter <= 0.5:
             raise ValueError(f"DensityConfig.centre_jitter must be in [0, 0.5], got {self.centre_jitter}")
 
@@ -111,14 +113,18 @@ class DensityConfig:
         self, region: tuple[float, float, float, float], rng: np.random.Generator, batch_shape: tuple[int, ...] = ()
     ) -> tuple[FloatArray, FloatArray]:
         """Centres (*batch, m, 2) in m and weights (*batch, m) for one episode per batch entry."""
-        centres = np.broadcast_to(_fixed_centres(tuple(region), self.rows, self.cols), batch_shape + (self.n_kernels, 2)).copy()
+        centres = np.broadcast_to(
+            _fixed_centres(tuple(region), self.rows, self.cols), batch_shape + (self.n_kernels, 2)
+        ).copy()
         if self.centre_jitter > 0:
             cell = np.array([(region[1] - region[0]) / self.cols, (region[3] - region[2]) / self.rows])
             centres += rng.uniform(-self.centre_jitter, self.centre_jitter, centres.shape) * cell
         if self.random_weights:
             weights = rng.uniform(*self.weight_range, size=batch_shape + (self.n_kernels,))
         else:
-            weights = np.broadcast_to(np.asarray(self.weights, dtype=np.float64), batch_shape + (self.n_kernels,)).copy()
+            weights = np.broadcast_to(
+                np.asarray(self.weights, dtype=np.float64), batch_shape + (self.n_kernels,)
+            ).copy()
         return centres, weights
 
 

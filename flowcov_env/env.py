@@ -1,36 +1,49 @@
 """# Flow Coverage
 
-| Import             | `from flowcov_env import parallel_env` (or `pettingzoo.make("parallel", "flowcov/FlowCoverage-v0")`) |
-|--------------------|------------------------------------------------------------------------------------------------------|
-| Actions            | Continuous                                                                                           |
-| Parallel API       | Yes (native); AEC through `env()`                                                                    |
-| Agents             | `agents = ["asv_0", ..., "asv_{n-1}"]`                                                               |
-| Agents count       | n (8 in every preset)                                                                                |
-| Action shape       | (2,)                                                                                                 |
-| Action values      | [-1, 1]                                                                                              |
-| Observation shape  | (11 + 2(n - 1),) = (25,) for n = 8, (27,) with the `centroid` extra                                 |
-| State shape        | (8n + 3,)                                                                                            |
+| Import            | `from flowcov_env import parallel_env`; `pettingzoo.make("parallel", "flowcov/Default-v0")` |
+|-------------------|---------------------------------------------------------------------------------------------|
+| Actions           | Continuous                                                                                  |
+| Parallel API      | Yes (native); AEC through `env()`                                                           |
+| Agents            | `agents = ["asv_0", ..., "asv_{n-1}"]`                                                      |
+| Agents count      | n (8 in every preset)                                                                       |
+| Action shape      | (2,)                                                                                        |
+| Action values     | [-1, 1]                                                                                     |
+| Observation shape | (11 + 2(n - 1),) = (25,) for n = 8, (27,) with the `centroid` extra                         |
+| State shape       | (8n + 3m + 3,) = (94,) for n = 8 vessels and m = 9 density kernels                          |
 
 ## Description
-A fleet of n under-actuated autonomous surface vessels (3-DOF model (2)-(3) of Zuo et al., IJCAS 2016;
-MODEL.md §3) spreads over a rectangular sea region Q while a spatially uniform, time-varying current w(t)
-drifts it. Events happen with an (unknown to the vessels) density φ(q), a Gaussian mixture (11). Q is
-partitioned among the vessels by least travel cost, Euclidean (5) or flow-warped (10) with
-c'(p, q) = U·T, the distance through the water of the straight-line trip from p to q (MODEL.md §4), and
-the team pays the locational coverage cost H(P) = Σ_i ∫_{W_i} f(p_i, q) φ(q) dq (4) with f = c'².
-All integrals are midpoint sums on a `grid_cells × grid_cells` grid.
+A fleet of n under-actuated autonomous surface vessels (the 3-DOF model of `docs/model.md` §3) spreads
+over a rectangular sea region Q while a spatially uniform, time-varying current w(t) drifts it. Events
+happen with a density φ(q) the vessels do not know, a Gaussian mixture (§1). Q is partitioned among the
+vessels by least travel cost: Euclidean, or flow-warped, c'(p, q) = U·T with T the straight-line travel
+time through the current at speed U (§4), and the team pays the locational coverage cost
+H(P) = Σ_i ∫_{W_i} f(p_i, q) φ(q) dq with f = c'². All integrals are midpoint sums on a
+`grid_cells × grid_cells` grid.
 
 ## Action Space
-`Box(-1, 1, (2,), float32)` per vessel. Values outside [-1, 1] are **clipped**; NaN or inf, a wrong
-shape, and a missing or extra agent key are **refused** with `ValueError`.
+`Box(-1, 1, (2,), float32)` per vessel. Values outside [-1, 1] are **clipped**; NaN or inf, complex
+numbers, a wrong shape, and a missing or extra agent key are **refused** with `ValueError`.
 
-| mode (`action_mode`) | index 0                                        | index 1                                          |
-|----------------------|------------------------------------------------|--------------------------------------------------|
-| `"thrust"` (default) | τ_u = a₀ · thrust_max (N), 0 is no thrust      | τ_r = a₁ · torque_max (N·m), 0 is no torque      |
-| `"velocity"`         | u* = a₀ · speed_setpoint_max (m/s), a₀ < 0 scaled by ¼ (slow astern) | r* = a₁ · yaw_rate_setpoint_max (rad/s) |
+| `action_mode`        | index 0                                        | index 1                                   |
+|----------------------|------------------------------------------------|-------------------------------------------|
+| `"thrust"` (default) | τ_u = a₀·thrust_max (N)                        | τ_r = a₁·torque_max (N·m)                 |
+| `"velocity"`         | u* = a₀·speed_setpoint_max (m/s), ¼ astern     | r* = a₁·yaw_rate_setpoint_max (rad/s)     |
+| `"waypoint"`         | waypoint x = p_x + a₀·waypoint.reach (m)       | waypoint y = p_y + a₁·waypoint.reach (m)  |
 
 In velocity mode an inner loop (feedback linearisation on the nominal model, bandwidth `tracking_gain`)
-computes the thrust and torque at every physics substep, within the same actuator bounds.
+computes the thrust and torque at every physics substep, within the same actuator bounds. In waypoint
+mode the action is a displacement in Q's frame (a = 0: stay here), the waypoint is clipped to Q, and one
+`step()` spans `waypoint.hold` seconds: at every control period of the hold a line-of-sight law
+(`flowcov_env.core.waypoint_setpoints`) asks for a ground velocity towards the waypoint, takes out the
+current the vessel measures, and steers through the velocity loop, so that inside the arrival radius
+the vessel holds station bow into the current. `env.waypoints` and `infos[a]["waypoint"]` give the
+waypoints in metres.
+
+Which mode for what: `thrust` is the paper's controller's interface (it computes τ itself); `velocity`
+gives a learner the paper's low-level loop; `waypoint` adds its guidance stage, and is the one the
+training recipes use: a 1 s thrust or set-point barely moves the sluggish hull (m_u/d_u = 36 s) next to
+the exploration noise of the ~400 decisions after it, while a 10 s waypoint moves it by metres in an
+episode of 40 decisions.
 
 ## Observation Space
 `Box(low, high, (11 + 2(n-1),), float32)` per vessel, laid out by `flowcov_env.observation.ObservationLayout`
@@ -44,7 +57,7 @@ computes the thrust and torque at every physics substep, within the same actuato
 | 7:9   | current measured at the vessel | / metric speed U |
 | 9     | density measured at the vessel φ(p_i) | / max φ on the grid |
 | 10:10+2(n-1) | other vessels' positions relative to this one, nearest first | / longer half-side of Q |
-| next  | decisions taken / max_cycles | - |
+| next  | control periods elapsed / max_cycles | - |
 | +2 (extra `"centroid"`) | own cell's centroid under the **true** φ, relative | / longer half-side |
 
 Each entry is clipped to its bound: ±4 for position, body velocities and current (a vessel 1.5 sides of Q
@@ -54,14 +67,25 @@ The default observation carries exactly what the paper's decentralised controlle
 current and density measured where it is, the others' positions). The `centroid` extra is privileged: it
 gives the true-density centroid that the paper's controller must estimate from samples.
 
+## State
+`state()` (`state_space`, finite bounds), for centralised critics, laid out by
+`flowcov_env.observation.StateLayout` (`env.state_layout.unpack(state, env.observation_scales)`): every
+vessel's position, heading, body velocities and measured density (normalised as in the observations),
+the density's kernel centres (Q → [-1, 1]²) and weights (/ their maximum), w(t)/U and the time fraction:
+everything the reward depends on, also when the weights are drawn per episode.
+
 ## Rewards
 With H_ref = M_Q·|Q|/n (M_Q = ∫_Q φ, |Q| the area; a centroidal Voronoi configuration on a uniform density
 has H ≈ 0.16·H_ref), every vessel gets, by `reward`:
 * `"team"` (default): -H(P)/H_ref, the same for all;
 * `"improvement"`: (H(t-1) - H(t))/H_ref, the same for all;
 * `"local"`: -n·H_i/H_ref with H_i the vessel's own cell cost (the mean over vessels is the team reward).
-A vessel outside Q also loses `boundary_penalty` × (its distance outside Q)/√(|Q|/n) per decision. No vessel
-is removed.
+A vessel outside Q also loses `boundary_penalty`·d/√(|Q|/n) per step, d its distance outside Q
+(`boundary_penalty_shape="linear"`), or `boundary_penalty`·tanh(d/√(|Q|/n)), never more than
+`boundary_penalty` (`"saturating"`). The reward of a step is its **end value**: in waypoint mode H at the
+end of the hold (one partition per step; the sum over an episode is then a Riemann sum of ∫H dt at the
+hold's spacing). `infos[a]["coverage_cost"]` is H and `infos[a]["normalized_cost"]` H/H_ref; the ranges
+each preset's rewards take are measured in `docs/model.md` ("Reward ranges").
 
 ## Starting State
 Vessels at rest (u = v = r = 0) at uniformly random positions in Q with uniformly random headings; the
@@ -69,21 +93,27 @@ density (random weights or centres if the scenario asks), the vessel coefficient
 and a stochastic current's state are drawn from the same seeded generator, `reset(seed=...)`.
 
 ## Episode End
-No termination. Truncation after `max_cycles` decisions (every agent at once). A non-finite or diverging
-state (|u|, |v| over 50 × the full-thrust speed) raises `SimulationError` before any state is changed, or,
-with `on_numerical_failure="truncate"`, ends the episode keeping the last good state, with
-`infos[a]["numerical_failure"] = True`.
+No termination. Truncation after `max_cycles` control periods (every agent at once): `env.max_cycles` is
+the number of steps, `max_cycles / (waypoint.hold / control_period)` in waypoint mode. A non-finite or
+diverging state (|u|, |v| over 50 × the full-thrust speed) raises `SimulationError` before any state is
+changed, or, with `on_numerical_failure="truncate"`, ends the episode keeping the last good state, with
+`infos[a]["numerical_failure"] = True` and the message in `infos[a]["failure_message"]`.
 
 ## Arguments
 ``parallel_env(scenario="default", render_mode=None, max_cycles=None, **overrides)``
 
-* `scenario`: a preset of `flowcov_env.SCENARIOS` (`default`, `still_water`, `zuo2016`, `gauss_markov`) or a `ScenarioConfig`.
+* `scenario`: a preset of `flowcov_env.SCENARIOS` (`default`, `still_water`, `strong_current`, `gauss_markov`,
+  `zuo2016`) or a `ScenarioConfig`.
 * `render_mode`: `None`, `"rgb_array"` (uint8 H×W×3) or `"human"` (a matplotlib window).
-* `max_cycles`: decisions per episode (overrides the preset's).
-* `**overrides`: any `ScenarioConfig` field, nested sections by dict (`vessel={"thrust_max": 2.0}`); unknown keys are refused.
+* `max_cycles`: control periods per episode (overrides the preset's).
+* `**overrides`: any `ScenarioConfig` field, nested sections by dict (`vessel={"thrust_max": 2.0}`,
+  `waypoint={"hold": 5.0}`); unknown keys are refused.
+
+The batched form of the same step, B copies in arrays, is `flowcov_env.BatchedFlowCoverageEnv`.
 
 ## Version History
-* v0: initial release.
+* v0: initial release (the waypoint action mode, the saturating penalty and the density in `state()` were
+  added without changing the other modes' results: see CHANGELOG.md).
 """
 
 from __future__ import annotations
@@ -106,8 +136,16 @@ from flowcov_env.simulation import Simulation, SimulationError
 
 FloatArray = NDArray[np.float64]
 
-__all__ = ["FlowCoverageEnv", "SimulationError", "parallel_env", "env", "raw_env", "DIVERGENCE_FACTOR",
-           "validate_action_dict", "resolve_config"]
+__all__ = [
+    "FlowCoverageEnv",
+    "SimulationError",
+    "parallel_env",
+    "env",
+    "raw_env",
+    "DIVERGENCE_FACTOR",
+    "validate_action_dict",
+    "resolve_config",
+]
 
 
 def resolve_config(scenario: str | ScenarioConfig, max_cycles: int | None, overrides: dict[str, Any]) -> ScenarioConfig:
@@ -123,7 +161,8 @@ def resolve_config(scenario: str | ScenarioConfig, max_cycles: int | None, overr
 
 def validate_action_dict(actions: Any, agents: list[str]) -> FloatArray:
     """One (n, 2) float64 array from a dict of per-agent actions, clipped to [−1, 1]; refuses with
-    ``ValueError`` naming the agent: a non-dict, missing or extra keys, a wrong shape, NaN or inf."""
+    ``ValueError`` naming the agent: a non-dict, missing or extra keys, a wrong shape, NaN or inf.
+    """
     if not isinstance(actions, dict):
         raise ValueError(f"actions must be a dict keyed by agent, got {type(actions).__name__}")
     out = None
@@ -226,7 +265,7 @@ class FlowCoverageEnv(ParallelEnv):
                 info["failure_message"] = outcome.message
         else:
             self._tracks.append(self.simulation.eta[0, :, :2].copy())
-        rewards = dict(zip(self.possible_agents, outcome.rewards[0].tolist()))
+        rewards = dict(zip(self.possible_agents, outcome.rewards[0].tolist(), strict=True))
         truncated = bool(outcome.ended[0])
         terminations = dict.fromkeys(self.agents, False)
         truncations = dict.fromkeys(self.agents, truncated)
@@ -239,7 +278,8 @@ class FlowCoverageEnv(ParallelEnv):
     def state(self) -> NDArray[np.float32]:
         """Global state for centralised critics (``state_space``), laid out by
         :class:`~flowcov_env.observation.StateLayout`: the vessels, the density's kernel centres and
-        weights, the current and the time fraction."""
+        weights, the current and the time fraction.
+        """
         return self.simulation.state()[0]
 
     def render(self) -> NDArray[np.uint8] | None:
@@ -285,7 +325,7 @@ class FlowCoverageEnv(ParallelEnv):
         return mixture_density(points.reshape(-1, 2), centres, sigmas, weights).reshape(points.shape[:-1])
 
     def current(self, points: FloatArray, t: float | None = None) -> FloatArray:
-        """w (m/s) at ``points`` (..., 2) m and time ``t`` s (now by default; a stochastic current's present state)."""
+        """W (m/s) at ``points`` (..., 2) m and time ``t`` s (now by default; a stochastic current's present state)."""
         points = np.asarray(points, dtype=np.float64)
         flat = points.reshape(-1, 2)
         w = self.config.current.velocity(self.simulation.current_state[0], flat, self.time if t is None else t)
@@ -343,7 +383,7 @@ class FlowCoverageEnv(ParallelEnv):
 
     # ------------------------------------------------------------------ internals
     def _observe(self) -> dict[str, NDArray[np.float32]]:
-        return dict(zip(self.possible_agents, self.simulation.observe()[0]))
+        return dict(zip(self.possible_agents, self.simulation.observe()[0], strict=True))
 
     def _infos(self, numerical_failure: bool) -> dict[str, dict[str, Any]]:
         arrays = self.simulation.infos(np.array([numerical_failure]))

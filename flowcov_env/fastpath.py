@@ -28,7 +28,14 @@ from flowcov_env.partition import CellStatistics, Grid, cell_statistics
 
 FloatArray = NDArray[np.float64]
 
-__all__ = ["TileLayout", "tile_layout", "default_tile_cells", "FastPartition", "partition_statistics", "PANEL_TOLERANCE"]
+__all__ = [
+    "TileLayout",
+    "tile_layout",
+    "default_tile_cells",
+    "FastPartition",
+    "partition_statistics",
+    "PANEL_TOLERANCE",
+]
 
 #: Largest deviation (in units of the metric speed U) of a mean-current panel from the exact D(τ)/τ.
 PANEL_TOLERANCE = 1e-10
@@ -68,7 +75,8 @@ class TileLayout:
 
 def default_tile_cells(grid: Grid, n_vessels: int) -> int:
     """Tile side in grid points: half a vessel's mean cell side, within [2, 9] (the best measured for 4–32
-    vessels on 32²–128² grids: smaller tiles cost more bookkeeping, larger ones more candidates)."""
+    vessels on 32²–128² grids: smaller tiles cost more bookkeeping, larger ones more candidates).
+    """
     x_min, x_max, y_min, y_max = grid.region
     cell_side = math.sqrt((x_max - x_min) * (y_max - y_min) / max(n_vessels, 1))
     spacing = max((x_max - x_min) / grid.cells_x, (y_max - y_min) / grid.cells_y)
@@ -130,7 +138,8 @@ class _Tables:
 def _bands(speed: float, w0_norm: FloatArray, eps_cum: FloatArray, bound: FloatArray) -> tuple[FloatArray, FloatArray]:
     """Band factors 1/(1 ∓ η) per panel row and the far row (ε = bound + ‖w₀‖), with the bound margin.
 
-    ``bound`` (B,) bounds every ‖m‖ of each copy (its own: a copy's tables never depend on the others)."""
+    ``bound`` (B,) bounds every ‖m‖ of each copy (its own: a copy's tables never depend on the others).
+    """
     bound = np.asarray(bound, dtype=np.float64)
     with np.errstate(divide="ignore", invalid="ignore"):
         kappa = np.where(bound < speed, speed / np.sqrt(np.maximum(speed * speed - bound * bound, 0.0)), math.inf)
@@ -164,8 +173,15 @@ class FastPartition:
     #: cached times (a deterministic current's episode has max_cycles + 1 of them)
     cache_size = 8192
 
-    def __init__(self, grid: Grid, n_vessels: int, metric: MetricConfig, current: CurrentField,
-                 speed_bound: float = math.inf, tile_cells: int | None = None) -> None:
+    def __init__(
+        self,
+        grid: Grid,
+        n_vessels: int,
+        metric: MetricConfig,
+        current: CurrentField,
+        speed_bound: float = math.inf,
+        tile_cells: int | None = None,
+    ) -> None:
         self.grid, self.metric, self.current = grid, metric, current
         self.layout = tile_layout(grid, tile_cells or default_tile_cells(grid, n_vessels))
         self.warped = metric.kind == "warped"
@@ -193,9 +209,17 @@ class FastPartition:
             key = (math.nan, batch)
             tables = self._cache.get(key)
             if tables is None:
-                tables = _Tables(np.zeros((batch, 2)), np.zeros((batch, 1, 2, _NC)), np.zeros((batch, 1), np.bool_),
-                                 np.zeros(batch, np.int64), np.ones(batch), np.ones((batch, 1)), np.ones((batch, 1)),
-                                 np.zeros((batch, 2)), 0)
+                tables = _Tables(
+                    np.zeros((batch, 2)),
+                    np.zeros((batch, 1, 2, _NC)),
+                    np.zeros((batch, 1), np.bool_),
+                    np.zeros(batch, np.int64),
+                    np.ones(batch),
+                    np.ones((batch, 1)),
+                    np.ones((batch, 1)),
+                    np.zeros((batch, 2)),
+                    0,
+                )
                 self._cache = {key: tables}
             return tables
         if current_state.shape[-1] != 0:
@@ -234,7 +258,8 @@ class FastPartition:
 
     def _fit(self, current_state: FloatArray, t: FloatArray, n_panels: int) -> _Tables:
         """Fit the mean-current panels of every copy and derive the band factors; where a panel misses
-        the tolerance, the copy's panels are halved (up to three times) over the same reach."""
+        the tolerance, the copy's panels are halved (up to three times) over the same reach.
+        """
         tables = self._fit_delta(current_state, t, n_panels, self.delta)
         for halving in range(1, 4):
             failed = np.flatnonzero(~tables.panel_ok.all(axis=1)) if self.iterations else np.zeros(0, np.int64)
@@ -254,8 +279,17 @@ class FastPartition:
         if self.iterations == 0:  # T is the frozen-current time itself: the bands are the rounding margin only
             up = np.full((batch, 1), 1.0 + kernels.BOUND_MARGIN)
             dn = np.full((batch, 1), 1.0 - kernels.BOUND_MARGIN)
-            return _Tables(w0, np.zeros((batch, 1, 2, _NC)), np.zeros((batch, 1), np.bool_), np.zeros(batch, np.int64),
-                           delta, up, dn, np.stack([w0_norm, np.zeros(batch)], axis=1), 0)
+            return _Tables(
+                w0,
+                np.zeros((batch, 1, 2, _NC)),
+                np.zeros((batch, 1), np.bool_),
+                np.zeros(batch, np.int64),
+                delta,
+                up,
+                dn,
+                np.stack([w0_norm, np.zeros(batch)], axis=1),
+                0,
+            )
         centres = (np.arange(n_panels) + 1.0) * step
         durations = (centres[:, None] + step * _SAMPLES[None, :]).ravel()  # (J · (2NC + 1),)
         safe = np.where(durations > 0.0, durations, 1.0)
@@ -274,24 +308,44 @@ class FastPartition:
         jumps = np.sqrt(step_values[..., 0] ** 2 + step_values[..., 1] ** 2).max(axis=2)
         eps = np.where(finite, deviation + jumps + error, math.inf)
         eps_cum = np.maximum.accumulate(eps, axis=1)
-        sampled = np.where(np.all(finite, axis=1), np.sqrt(mean[..., 0] ** 2 + mean[..., 1] ** 2).max(axis=(1, 2)),
-                           math.inf)
+        sampled = np.where(
+            np.all(finite, axis=1), np.sqrt(mean[..., 0] ** 2 + mean[..., 1] ** 2).max(axis=(1, 2)), math.inf
+        )
         bound = np.maximum(bound, sampled * (1.0 + 1e-9))
         up, dn = _bands(speed, w0_norm, eps_cum, bound)
         # ‖dm̃/dτ‖ ≤ Σ_q q·|c_q| / Δ on each panel (s ∈ [−1, 1], ds/dτ = 1/Δ)
         per_dim = np.abs(coefficients[..., 1:]) @ np.arange(1.0, _NC) / step  # (B, J, 2)
         slope = np.sqrt(per_dim[..., 0] ** 2 + per_dim[..., 1] ** 2).max(axis=1) * (1.0 + 1e-9)
         slope = np.where(np.isfinite(slope), slope, math.inf)
-        return _Tables(w0, np.ascontiguousarray(coefficients), panel_ok, np.full(batch, n_panels, np.int64), delta,
-                       up, dn, np.stack([bound, slope], axis=1), self.iterations)
+        return _Tables(
+            w0,
+            np.ascontiguousarray(coefficients),
+            panel_ok,
+            np.full(batch, n_panels, np.int64),
+            delta,
+            up,
+            dn,
+            np.stack([bound, slope], axis=1),
+            self.iterations,
+        )
 
     # ------------------------------------------------------------------ partition
-    def __call__(self, positions: FloatArray, density: FloatArray, current_state: FloatArray,
-                 t: float | FloatArray, parallel: bool = False) -> CellStatistics:
+    def __call__(
+        self,
+        positions: FloatArray,
+        density: FloatArray,
+        current_state: FloatArray,
+        t: float | FloatArray,
+        parallel: bool = False,
+    ) -> CellStatistics:
         """Statistics of B copies: positions (B, n, 2) m, density (B, C), state (B, k), t scalar or (B,) s."""
         if positions.dtype != np.float64:
             positions = positions.astype(np.float64)
-        t_arr = t if isinstance(t, np.ndarray) and t.ndim == 1 else np.broadcast_to(np.asarray(t, np.float64), positions.shape[:1])
+        t_arr = (
+            t
+            if isinstance(t, np.ndarray) and t.ndim == 1
+            else np.broadcast_to(np.asarray(t, np.float64), positions.shape[:1])
+        )
         tables = self.tables(current_state, t_arr)
         stats, status = self._run(positions, density, tables, parallel)
         if status.any():
@@ -309,17 +363,53 @@ class FastPartition:
         status = np.empty(batch, dtype=np.int64)
         if not self.warped:
             run = kernels.euclidean_parallel if parallel and batch > 1 else kernels.euclidean_serial
-            run(positions, self._grid_x, self._grid_y, density, grid.cell_area, labels, masses, centroids, cell_costs,
-                unreachable, status)
-            return CellStatistics(labels=labels, masses=masses, centroids=centroids, cell_costs=cell_costs,
-                                  unreachable_mass=unreachable), status
+            run(
+                positions,
+                self._grid_x,
+                self._grid_y,
+                density,
+                grid.cell_area,
+                labels,
+                masses,
+                centroids,
+                cell_costs,
+                unreachable,
+                status,
+            )
+            return CellStatistics(
+                labels=labels, masses=masses, centroids=centroids, cell_costs=cell_costs, unreachable_mass=unreachable
+            ), status
         run = kernels.partition_parallel if parallel and batch > 1 else kernels.partition_serial
-        run(positions, layout.tile_x, layout.tile_y, layout.tile_start, layout.tile_box, layout.tile_radius,
-            layout.tile_point, density, grid.cell_area, self.speed, tables.iterations,
-            tables.w0, tables.panels, tables.panel_ok, tables.n_panels, tables.delta, tables.band_up, tables.band_dn,
-            tables.mean_bounds, labels, masses, centroids, cell_costs, unreachable, status)
-        return CellStatistics(labels=labels, masses=masses, centroids=centroids, cell_costs=cell_costs,
-                              unreachable_mass=unreachable), status
+        run(
+            positions,
+            layout.tile_x,
+            layout.tile_y,
+            layout.tile_start,
+            layout.tile_box,
+            layout.tile_radius,
+            layout.tile_point,
+            density,
+            grid.cell_area,
+            self.speed,
+            tables.iterations,
+            tables.w0,
+            tables.panels,
+            tables.panel_ok,
+            tables.n_panels,
+            tables.delta,
+            tables.band_up,
+            tables.band_dn,
+            tables.mean_bounds,
+            labels,
+            masses,
+            centroids,
+            cell_costs,
+            unreachable,
+            status,
+        )
+        return CellStatistics(
+            labels=labels, masses=masses, centroids=centroids, cell_costs=cell_costs, unreachable_mass=unreachable
+        ), status
 
     def _redo(self, stats, status, failed, positions, density, current_state, t, parallel):
         """Copies the kernel could not finish: a longer panel table, else the numpy reference."""
@@ -338,8 +428,15 @@ class FastPartition:
                 out_of_table = out_of_table[~done]
         failed = np.flatnonzero(status)
         if failed.size:
-            redo = _reference(self.grid, positions[failed], density[failed], self.metric, self.current,
-                              current_state[failed], t[failed])
+            redo = _reference(
+                self.grid,
+                positions[failed],
+                density[failed],
+                self.metric,
+                self.current,
+                current_state[failed],
+                t[failed],
+            )
             for field in fields:
                 getattr(stats, field)[failed] = getattr(redo, field)
 
@@ -373,8 +470,12 @@ def _merge(tables: _Tables, finer: _Tables, rows: NDArray[np.int64]) -> _Tables:
     """``tables`` with the copies ``rows`` replaced by ``finer`` (more panels: the rest is padded)."""
     n_panels = max(tables.panels.shape[1], finer.panels.shape[1])
     # each copy reads only its own n_panels + 1 band rows and n_panels panels: padding at the end is inert
-    widths = {"panels": (n_panels, 0.0), "panel_ok": (n_panels, False), "band_up": (n_panels + 1, math.inf),
-              "band_dn": (n_panels + 1, 0.0)}
+    widths = {
+        "panels": (n_panels, 0.0),
+        "panel_ok": (n_panels, False),
+        "band_up": (n_panels + 1, math.inf),
+        "band_dn": (n_panels + 1, 0.0),
+    }
     out = {}
     for name in _FIELDS:
         a, b = getattr(tables, name), getattr(finer, name)
@@ -430,7 +531,19 @@ def _reference(grid, positions, density, metric, current, current_state, t):
     if np.all(t == t[0]):
         costs = travel_cost(positions, points, metric, current, current_state, float(t[0]))
         return cell_statistics(costs, density, points, grid.cell_area, positions)
-    parts = [cell_statistics(travel_cost(positions[b], points, metric, current, current_state[b], float(t[b])),
-                             density[b], points, grid.cell_area, positions[b]) for b in range(positions.shape[0])]
-    return CellStatistics(*(np.stack([getattr(p, f) for p in parts]) for f in
-                            ("labels", "masses", "centroids", "cell_costs", "unreachable_mass")))
+    parts = [
+        cell_statistics(
+            travel_cost(positions[b], points, metric, current, current_state[b], float(t[b])),
+            density[b],
+            points,
+            grid.cell_area,
+            positions[b],
+        )
+        for b in range(positions.shape[0])
+    ]
+    return CellStatistics(
+        *(
+            np.stack([getattr(p, f) for p in parts])
+            for f in ("labels", "masses", "centroids", "cell_costs", "unreachable_mass")
+        )
+    )

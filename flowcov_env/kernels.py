@@ -109,9 +109,20 @@ def _horner(c0, c1, c2, c3, c4, c5, s):
 @njit(inline="always")
 def _panel_coefficients(panels, b, j):
     """Copy b's panel j: the six coefficients of m̃_x, then the six of m̃_y (held in registers over a loop)."""
-    return (panels[b, j, 0, 0], panels[b, j, 0, 1], panels[b, j, 0, 2], panels[b, j, 0, 3], panels[b, j, 0, 4],
-            panels[b, j, 0, 5], panels[b, j, 1, 0], panels[b, j, 1, 1], panels[b, j, 1, 2], panels[b, j, 1, 3],
-            panels[b, j, 1, 4], panels[b, j, 1, 5])
+    return (
+        panels[b, j, 0, 0],
+        panels[b, j, 0, 1],
+        panels[b, j, 0, 2],
+        panels[b, j, 0, 3],
+        panels[b, j, 0, 4],
+        panels[b, j, 0, 5],
+        panels[b, j, 1, 0],
+        panels[b, j, 1, 1],
+        panels[b, j, 1, 2],
+        panels[b, j, 1, 3],
+        panels[b, j, 1, 4],
+        panels[b, j, 1, 5],
+    )
 
 
 @njit(inline="always")
@@ -124,8 +135,9 @@ def _band_index(tau, n_panels, inv_delta):
 
 
 @njit(inline="always")
-def _frozen_bounds(vx, vy, n, x_lo, x_hi, y_lo, y_hi, radius, w0x, w0y, speed, speed_sq, lipschitz, inv_fast,
-                   t0_lo, t0_hi):
+def _frozen_bounds(
+    vx, vy, n, x_lo, x_hi, y_lo, y_hi, radius, w0x, w0y, speed, speed_sq, lipschitz, inv_fast, t0_lo, t0_hi
+):
     """Bounds of the frozen-current time T₀ of every vessel over one tile (a loop the compiler vectorises)."""
     cx = 0.5 * (x_lo + x_hi)
     cy = 0.5 * (y_lo + y_hi)
@@ -217,7 +229,8 @@ def _iterate(gx, gy, gt, m, w0x, w0y, speed_sq, iterations, lo, hi, panels, pane
 def _final_times(gx, gy, gt, m, w0x, w0y, speed_sq, iterations, lo, hi, panels, panel_ok, b, n_panels, delta):
     """The reference's final times (:func:`flowcov_env.metric.warped_travel_time`) at m offsets (gx, gy)
     into gt: the frozen-current time T₀, then the fixed-point iterations (:func:`_iterate`); returns status
-    bits."""
+    bits.
+    """
     for q in range(m):
         gt[q] = _travel_time(gx[q], gy[q], gx[q] * gx[q] + gy[q] * gy[q], w0x, w0y, speed_sq)
     if iterations == 0:
@@ -229,7 +242,8 @@ def _final_times(gx, gy, gt, m, w0x, w0y, speed_sq, iterations, lo, hi, panels, 
 def _band_bins(band_up, n_panels, delta, bins_per_panel, out):
     """``out[k]``: the band row (:func:`_band_row`) of T₀,hi at the upper edge of bin k, bins Δ/bins_per_panel
     wide. The row is non-decreasing in T₀,hi and the factors widen with the row, so the bin's row is
-    rigorous for every T₀,hi inside the bin; past the last bin it is the far row."""
+    rigorous for every T₀,hi inside the bin; past the last bin it is the far row.
+    """
     width = delta / bins_per_panel
     inv_delta = 1.0 / delta
     for k in range(out.shape[0]):
@@ -239,7 +253,8 @@ def _band_bins(band_up, n_panels, delta, bins_per_panel, out):
 @njit(inline="always")
 def _panel_mean(tau, panels, b, n_panels, delta):
     """m̃(τ) from the panel that covers τ ≥ 0 (panel j covers [jΔ, (j + 2)Δ]) and that panel's index; the
-    index is −1 past the table."""
+    index is −1 past the table.
+    """
     jj = int(tau / delta)
     if jj >= n_panels:
         jj = n_panels - 1
@@ -251,12 +266,14 @@ def _panel_mean(tau, panels, b, n_panels, delta):
 
 
 @njit(fastmath={"contract"}, inline="always")
-def _drifted_discs(tile_x, tile_y, k0, size, tau, low, high, centre_x, centre_y, radius_sq, speed_sq, panels, b,
-                   n_panels, delta):
+def _drifted_discs(
+    tile_x, tile_y, k0, size, tau, low, high, centre_x, centre_y, radius_sq, speed_sq, panels, b, n_panels, delta
+):
     """The discs that certify the likeliest owner at each point k of a tile, in the frame of the vessels:
     centre q_k − D̃(τ_k), squared radius (U·τ_k)² (with the margin), D̃(τ) = τ·m̃(τ); every τ_k is in
     [low, high]. A vessel at p outside the disc has not reached q_k by τ_k. Returns False when a τ_k falls
-    outside the panel table."""
+    outside the panel table.
+    """
     j = int(low / delta)
     if high <= (j + 2) * delta and j < n_panels:  # one panel covers the tile: its coefficients in registers
         centre = (j + 1) * delta
@@ -281,7 +298,8 @@ def _drifted_discs(tile_x, tile_y, k0, size, tau, low, high, centre_x, centre_y,
 @njit(inline="always")
 def _not_ruled_out(size, px, py, centre_x, centre_y, radius_sq, point_list, c):
     """Points k of a tile whose disc (centre_k, radius_k) holds the vessel at (px, py), i.e. where the
-    vessel is not ruled out. Their indices go to ``point_list[c]``; returns their count."""
+    vessel is not ruled out. Their indices go to ``point_list[c]``; returns their count.
+    """
     count = 0
     for k in range(size):  # a vectorised count first: most candidates are ruled out at every point
         ex = centre_x[k] - px
@@ -299,9 +317,36 @@ def _not_ruled_out(size, px, py, centre_x, centre_y, radius_sq, point_list, c):
 
 
 @njit(fastmath={"contract"})
-def _partition_one(b, positions, tile_x, tile_y, tile_start, tile_box, tile_radius, tile_point, density,
-                   cell_area, speed, iterations, w0, panels, panel_ok, n_panels, delta, band_up, band_dn,
-                   mean_bounds, labels, masses, centroids, cell_costs, unreachable, status, work, bins_of):
+def _partition_one(
+    b,
+    positions,
+    tile_x,
+    tile_y,
+    tile_start,
+    tile_box,
+    tile_radius,
+    tile_point,
+    density,
+    cell_area,
+    speed,
+    iterations,
+    w0,
+    panels,
+    panel_ok,
+    n_panels,
+    delta,
+    band_up,
+    band_dn,
+    mean_bounds,
+    labels,
+    masses,
+    centroids,
+    cell_costs,
+    unreachable,
+    status,
+    work,
+    bins_of,
+):
     """Warped partition and statistics of copy ``b``; writes row ``b`` of the outputs.
 
     Per tile: bounds of every vessel's time over the tile; the vessels whose lower bound does not exceed
@@ -368,8 +413,24 @@ def _partition_one(b, positions, tile_x, tile_y, tile_start, tile_box, tile_radi
         k0 = tile_start[tile]
         size = tile_start[tile + 1] - k0
         if prune:
-            _frozen_bounds(vx, vy, n, tile_box[tile, 0], tile_box[tile, 1], tile_box[tile, 2], tile_box[tile, 3],
-                           tile_radius[tile], w0x, w0y, speed, speed_sq, lipschitz, inv_fast, lo, hi)
+            _frozen_bounds(
+                vx,
+                vy,
+                n,
+                tile_box[tile, 0],
+                tile_box[tile, 1],
+                tile_box[tile, 2],
+                tile_box[tile, 3],
+                tile_radius[tile],
+                w0x,
+                w0y,
+                speed,
+                speed_sq,
+                lipschitz,
+                inv_fast,
+                lo,
+                hi,
+            )
             for i in range(n):
                 if iterate:
                     position = hi[i] * inv_bin
@@ -403,8 +464,23 @@ def _partition_one(b, positions, tile_x, tile_y, tile_start, tile_box, tile_radi
         for k in range(size):
             owner_x[k] = tile_x[k0 + k] - vx[owner]
             owner_y[k] = tile_y[k0 + k] - vy[owner]
-        flags |= _final_times(owner_x, owner_y, owner_final, size, w0x, w0y, speed_sq, iterations, lo[owner],
-                              hi[owner], panels, panel_ok, b, copy_panels, copy_delta)
+        flags |= _final_times(
+            owner_x,
+            owner_y,
+            owner_final,
+            size,
+            w0x,
+            w0y,
+            speed_sq,
+            iterations,
+            lo[owner],
+            hi[owner],
+            panels,
+            panel_ok,
+            b,
+            copy_panels,
+            copy_delta,
+        )
         for k in range(size):
             cost = (speed * owner_final[k]) * (speed * owner_final[k])
             best[k] = cost
@@ -426,9 +502,26 @@ def _partition_one(b, positions, tile_x, tile_y, tile_start, tile_box, tile_radi
                 low = min(low, tau[k])
                 high = max(high, tau[k])
             # the drifted discs are nested while |D̃′| ≤ W + τ·|m̃′| stays below U
-            if high < math.inf and mean_bound + high * (1.0 + CERTIFY_MARGIN) * slope_bound < speed * (1.0 - CERTIFY_MARGIN):
-                drifted = _drifted_discs(tile_x, tile_y, k0, size, tau, low, high, centre_x, centre_y, radius_sq,
-                                         speed_sq, panels, b, copy_panels, copy_delta)
+            if high < math.inf and mean_bound + high * (1.0 + CERTIFY_MARGIN) * slope_bound < speed * (
+                1.0 - CERTIFY_MARGIN
+            ):
+                drifted = _drifted_discs(
+                    tile_x,
+                    tile_y,
+                    k0,
+                    size,
+                    tau,
+                    low,
+                    high,
+                    centre_x,
+                    centre_y,
+                    radius_sq,
+                    speed_sq,
+                    panels,
+                    b,
+                    copy_panels,
+                    copy_delta,
+                )
         for c in range(n_cand):
             list_size[c] = 0
             if c == likeliest:
@@ -452,8 +545,23 @@ def _partition_one(b, positions, tile_x, tile_y, tile_start, tile_box, tile_radi
                 k = point_list[c, q]
                 gx[q] = tile_x[k0 + k] - vx[i]
                 gy[q] = tile_y[k0 + k] - vy[i]
-            flags |= _final_times(gx, gy, gt, m, w0x, w0y, speed_sq, iterations, lo[i], hi[i], panels, panel_ok, b,
-                                  copy_panels, copy_delta)
+            flags |= _final_times(
+                gx,
+                gy,
+                gt,
+                m,
+                w0x,
+                w0y,
+                speed_sq,
+                iterations,
+                lo[i],
+                hi[i],
+                panels,
+                panel_ok,
+                b,
+                copy_panels,
+                copy_delta,
+            )
             for q in range(m):
                 k = point_list[c, q]
                 cost = (speed * gt[q]) * (speed * gt[q])
@@ -462,8 +570,23 @@ def _partition_one(b, positions, tile_x, tile_y, tile_start, tile_box, tile_radi
                     best[k] = cost
                     tile_cost[k0 + k] = cost
                     tile_label[k0 + k] = i
-    _accumulate(b, positions, tile_x, tile_y, tile_point, density, cell_area, tile_label, tile_cost, labels,
-                masses, centroids, cell_costs, unreachable, sums)
+    _accumulate(
+        b,
+        positions,
+        tile_x,
+        tile_y,
+        tile_point,
+        density,
+        cell_area,
+        tile_label,
+        tile_cost,
+        labels,
+        masses,
+        centroids,
+        cell_costs,
+        unreachable,
+        sums,
+    )
     status[b] = flags
     return bins_of
 
@@ -480,10 +603,26 @@ def _same_bands(other, b, n_panels, delta, band_up):
 
 
 @njit(inline="always")
-def _accumulate(b, positions, tile_x, tile_y, tile_point, density, cell_area, tile_label, tile_cost, labels,
-                masses, centroids, cell_costs, unreachable, sums):
+def _accumulate(
+    b,
+    positions,
+    tile_x,
+    tile_y,
+    tile_point,
+    density,
+    cell_area,
+    tile_label,
+    tile_cost,
+    labels,
+    masses,
+    centroids,
+    cell_costs,
+    unreachable,
+    sums,
+):
     """Masses, centroids, cell costs and the unreachable mass of copy ``b`` from its per-point labels and
-    costs (tile order), and the labels in grid order; ``sums`` is an (n, 4) work array."""
+    costs (tile order), and the labels in grid order; ``sums`` is an (n, 4) work array.
+    """
     n = positions.shape[1]
     for i in range(n):
         for column in range(4):
@@ -523,51 +662,176 @@ def _work_arrays(n, tile_start, n_cells, n_panels):
     most_panels = 0
     for b in range(n_panels.shape[0]):
         most_panels = max(most_panels, n_panels[b])
-    return (np.empty((11, largest)), np.empty((n, largest), dtype=np.int64),
-            np.empty(n_cells, dtype=np.int64), np.empty(n_cells),
-            np.empty((most_panels + 1) * BINS_PER_PANEL, dtype=np.int64), np.empty((6, n)),
-            np.empty((2, n), dtype=np.int64), np.empty((n, 4)))
+    return (
+        np.empty((11, largest)),
+        np.empty((n, largest), dtype=np.int64),
+        np.empty(n_cells, dtype=np.int64),
+        np.empty(n_cells),
+        np.empty((most_panels + 1) * BINS_PER_PANEL, dtype=np.int64),
+        np.empty((6, n)),
+        np.empty((2, n), dtype=np.int64),
+        np.empty((n, 4)),
+    )
 
 
 @njit
-def partition_serial(positions, tile_x, tile_y, tile_start, tile_box, tile_radius, tile_point, density, cell_area,
-                     speed, iterations, w0, panels, panel_ok, n_panels, delta, band_up, band_dn,
-                     mean_bounds, labels, masses, centroids, cell_costs, unreachable, status):
+def partition_serial(
+    positions,
+    tile_x,
+    tile_y,
+    tile_start,
+    tile_box,
+    tile_radius,
+    tile_point,
+    density,
+    cell_area,
+    speed,
+    iterations,
+    w0,
+    panels,
+    panel_ok,
+    n_panels,
+    delta,
+    band_up,
+    band_dn,
+    mean_bounds,
+    labels,
+    masses,
+    centroids,
+    cell_costs,
+    unreachable,
+    status,
+):
     """:func:`_partition_one` for every copy, one after the other."""
     work = _work_arrays(positions.shape[1], tile_start, tile_x.shape[0], n_panels)
     bins_of = -1
     for b in range(positions.shape[0]):
-        bins_of = _partition_one(b, positions, tile_x, tile_y, tile_start, tile_box, tile_radius, tile_point, density,
-                                 cell_area, speed, iterations, w0, panels, panel_ok, n_panels, delta, band_up,
-                                 band_dn, mean_bounds, labels, masses, centroids, cell_costs, unreachable, status, work,
-                                 bins_of)
+        bins_of = _partition_one(
+            b,
+            positions,
+            tile_x,
+            tile_y,
+            tile_start,
+            tile_box,
+            tile_radius,
+            tile_point,
+            density,
+            cell_area,
+            speed,
+            iterations,
+            w0,
+            panels,
+            panel_ok,
+            n_panels,
+            delta,
+            band_up,
+            band_dn,
+            mean_bounds,
+            labels,
+            masses,
+            centroids,
+            cell_costs,
+            unreachable,
+            status,
+            work,
+            bins_of,
+        )
 
 
 @njit(parallel=True)
-def partition_parallel(positions, tile_x, tile_y, tile_start, tile_box, tile_radius, tile_point, density,
-                       cell_area, speed, iterations, w0, panels, panel_ok, n_panels, delta, band_up, band_dn,
-                       mean_bounds, labels, masses, centroids, cell_costs, unreachable, status):
+def partition_parallel(
+    positions,
+    tile_x,
+    tile_y,
+    tile_start,
+    tile_box,
+    tile_radius,
+    tile_point,
+    density,
+    cell_area,
+    speed,
+    iterations,
+    w0,
+    panels,
+    panel_ok,
+    n_panels,
+    delta,
+    band_up,
+    band_dn,
+    mean_bounds,
+    labels,
+    masses,
+    centroids,
+    cell_costs,
+    unreachable,
+    status,
+):
     """:func:`_partition_one` for every copy, the copies spread over the cores in contiguous chunks (each
-    copy's arithmetic is the serial one: the results are bit-identical to :func:`partition_serial`)."""
+    copy's arithmetic is the serial one: the results are bit-identical to :func:`partition_serial`).
+    """
     batch = positions.shape[0]
     chunks = min(batch, PARALLEL_CHUNKS)
     for chunk in prange(chunks):
         work = _work_arrays(positions.shape[1], tile_start, tile_x.shape[0], n_panels)
         bins_of = -1
         for b in range(chunk * batch // chunks, (chunk + 1) * batch // chunks):
-            bins_of = _partition_one(b, positions, tile_x, tile_y, tile_start, tile_box, tile_radius, tile_point,
-                                     density, cell_area, speed, iterations, w0, panels, panel_ok, n_panels, delta,
-                                     band_up, band_dn, mean_bounds, labels, masses, centroids, cell_costs, unreachable,
-                                     status, work, bins_of)
+            bins_of = _partition_one(
+                b,
+                positions,
+                tile_x,
+                tile_y,
+                tile_start,
+                tile_box,
+                tile_radius,
+                tile_point,
+                density,
+                cell_area,
+                speed,
+                iterations,
+                w0,
+                panels,
+                panel_ok,
+                n_panels,
+                delta,
+                band_up,
+                band_dn,
+                mean_bounds,
+                labels,
+                masses,
+                centroids,
+                cell_costs,
+                unreachable,
+                status,
+                work,
+                bins_of,
+            )
 
 
 @njit(fastmath={"reassoc", "nsz", "contract"}, inline="always")
-def _euclidean_one(b, positions, grid_x, grid_y, density, cell_area, labels, masses, centroids, cell_costs,
-                   unreachable, vx, vy, mass, first_x, first_y, cost_sum):
+def _euclidean_one(
+    b,
+    positions,
+    grid_x,
+    grid_y,
+    density,
+    cell_area,
+    labels,
+    masses,
+    centroids,
+    cell_costs,
+    unreachable,
+    vx,
+    vy,
+    mass,
+    first_x,
+    first_y,
+    cost_sum,
+):
     """Euclidean partition of copy ``b`` by brute force, point by point: every vessel's ‖q − p‖² (ties to
     the lowest index, as argmin), and the point's weight, first moment and cost added to its owner. No
     tiles and no bounds: at a handful of vessels this costs less than the tiles' bookkeeping. ``vx`` …
-    ``cost_sum`` are (n,) scratch arrays."""
+    ``cost_sum`` are (n,) scratch arrays.
+    """
     n = positions.shape[1]
     n_cells = grid_x.shape[0]
     for i in range(n):
@@ -612,25 +876,62 @@ def _euclidean_one(b, positions, grid_x, grid_y, density, cell_area, labels, mas
 
 
 @njit
-def euclidean_serial(positions, grid_x, grid_y, density, cell_area, labels, masses, centroids, cell_costs,
-                     unreachable, status):
+def euclidean_serial(
+    positions, grid_x, grid_y, density, cell_area, labels, masses, centroids, cell_costs, unreachable, status
+):
     """:func:`_euclidean_one` for every copy, one after the other."""
     n = positions.shape[1]
     scratch = np.empty((6, n))
     for b in range(positions.shape[0]):
-        _euclidean_one(b, positions, grid_x, grid_y, density, cell_area, labels, masses, centroids, cell_costs,
-                       unreachable, scratch[0], scratch[1], scratch[2], scratch[3], scratch[4], scratch[5])
+        _euclidean_one(
+            b,
+            positions,
+            grid_x,
+            grid_y,
+            density,
+            cell_area,
+            labels,
+            masses,
+            centroids,
+            cell_costs,
+            unreachable,
+            scratch[0],
+            scratch[1],
+            scratch[2],
+            scratch[3],
+            scratch[4],
+            scratch[5],
+        )
         status[b] = 0
 
 
 @njit(parallel=True)
-def euclidean_parallel(positions, grid_x, grid_y, density, cell_area, labels, masses, centroids, cell_costs,
-                       unreachable, status):
+def euclidean_parallel(
+    positions, grid_x, grid_y, density, cell_area, labels, masses, centroids, cell_costs, unreachable, status
+):
     """:func:`_euclidean_one` for every copy, the copies spread over the cores (each copy's arithmetic is
-    the serial one, so the results are bit-identical to :func:`euclidean_serial`)."""
+    the serial one, so the results are bit-identical to :func:`euclidean_serial`).
+    """
     n = positions.shape[1]
     for b in prange(positions.shape[0]):
         scratch = np.empty((6, n))
-        _euclidean_one(b, positions, grid_x, grid_y, density, cell_area, labels, masses, centroids, cell_costs,
-                       unreachable, scratch[0], scratch[1], scratch[2], scratch[3], scratch[4], scratch[5])
+        _euclidean_one(
+            b,
+            positions,
+            grid_x,
+            grid_y,
+            density,
+            cell_area,
+            labels,
+            masses,
+            centroids,
+            cell_costs,
+            unreachable,
+            scratch[0],
+            scratch[1],
+            scratch[2],
+            scratch[3],
+            scratch[4],
+            scratch[5],
+        )
         status[b] = 0

@@ -43,7 +43,9 @@ class MetricConfig:
         if not (np.isfinite(self.speed) and self.speed > 0):
             raise ValueError(f"MetricConfig.speed must be a positive number of m/s, got {self.speed}")
         if not 0 <= self.fixed_point_iterations <= 50:
-            raise ValueError(f"MetricConfig.fixed_point_iterations must be in [0, 50], got {self.fixed_point_iterations}")
+            raise ValueError(
+                f"MetricConfig.fixed_point_iterations must be in [0, 50], got {self.fixed_point_iterations}"
+            )
 
 
 def travel_time(offset: FloatArray, current: FloatArray, speed: float) -> FloatArray:
@@ -83,7 +85,9 @@ def warped_travel_time(
     for _ in range(iterations):
         finite = np.isfinite(times) & (times > 0.0)
         safe_times = np.where(finite, times, 1.0)
-        mean_current = np.where(finite[..., None], current.displacement(current_state, t, safe_times) / safe_times[..., None], w_now)
+        mean_current = np.where(
+            finite[..., None], current.displacement(current_state, t, safe_times) / safe_times[..., None], w_now
+        )
         times = travel_time(offset, mean_current, speed)
     return times
 

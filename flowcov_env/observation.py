@@ -23,8 +23,14 @@ from flowcov_env._numba import njit, prange
 
 FloatArray = NDArray[np.float64]
 
-__all__ = ["ObservationLayout", "ObservationScales", "StateLayout", "build_observations", "build_observations_compiled",
-           "FAR_BOUND"]
+__all__ = [
+    "ObservationLayout",
+    "ObservationScales",
+    "StateLayout",
+    "build_observations",
+    "build_observations_compiled",
+    "FAR_BOUND",
+]
 
 #: Normalised positions, speeds and the current are clipped to ±FAR_BOUND (a vessel 1.5 sides outside Q,
 #: or 4 × its full-thrust speed); relative positions to twice that.
@@ -70,9 +76,15 @@ class ObservationLayout:
     def features(self) -> tuple[tuple[str, int, float, float], ...]:
         """(name, width, low, high): the clipping bounds, which are also the observation space's."""
         far = FAR_BOUND
-        base = (("position", 2, -far, far), ("heading", 2, -1.0, 1.0), ("body_velocity", 3, -far, far),
-                ("current", 2, -far, far), ("density", 1, 0.0, 1.0),
-                ("neighbours", 2 * (self.n_vessels - 1), -2 * far, 2 * far), ("time", 1, 0.0, 1.0))
+        base = (
+            ("position", 2, -far, far),
+            ("heading", 2, -1.0, 1.0),
+            ("body_velocity", 3, -far, far),
+            ("current", 2, -far, far),
+            ("density", 1, 0.0, 1.0),
+            ("neighbours", 2 * (self.n_vessels - 1), -2 * far, 2 * far),
+            ("time", 1, 0.0, 1.0),
+        )
         return base + tuple((name, 2, -2 * far, 2 * far) for name in ("centroid",) if name in self.extras)
 
     def bounds(self) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
@@ -102,7 +114,8 @@ class ObservationLayout:
         out = {
             "position": np.asarray(scales.centre_m) + parts["position"] * np.asarray(scales.half_extent_m),
             "heading": np.arctan2(parts["heading"][..., 1], parts["heading"][..., 0]),
-            "body_velocity": parts["body_velocity"] * np.array([scales.speed_mps, scales.speed_mps, scales.yaw_rate_radps]),
+            "body_velocity": parts["body_velocity"]
+            * np.array([scales.speed_mps, scales.speed_mps, scales.yaw_rate_radps]),
             "current": parts["current"] * scales.current_mps,
             "density": parts["density"][..., 0] * peak,
             "neighbours": parts["neighbours"].reshape(obs.shape[:-1] + (self.n_vessels - 1, 2)) * scales.relative_m,
@@ -133,8 +146,13 @@ class StateLayout:
     @property
     def features(self) -> tuple[tuple[str, int, float, float], ...]:
         far = FAR_BOUND
-        return (("vessels", 8 * self.n_vessels, -far, far), ("kernel_centres", 2 * self.n_kernels, -far, far),
-                ("kernel_weights", self.n_kernels, 0.0, 1.0), ("current", 2, -far, far), ("time", 1, 0.0, 1.0))
+        return (
+            ("vessels", 8 * self.n_vessels, -far, far),
+            ("kernel_centres", 2 * self.n_kernels, -far, far),
+            ("kernel_weights", self.n_kernels, 0.0, 1.0),
+            ("current", 2, -far, far),
+            ("time", 1, 0.0, 1.0),
+        )
 
     @property
     def size(self) -> int:
@@ -198,7 +216,9 @@ def build_observations(
     # stable sort so ties (coincident vessels) resolve by index, reproducibly
     order = np.argsort(distance, axis=-1, kind="stable")[..., : n - 1]
     neighbours = np.take_along_axis(rel, order[..., None], axis=-2).reshape(batch_shape + (n, 2 * (n - 1)))
-    time = np.broadcast_to(np.asarray(cycle, dtype=np.float64)[..., None, None] / scales.episode_cycles, batch_shape + (n, 1))
+    time = np.broadcast_to(
+        np.asarray(cycle, dtype=np.float64)[..., None, None] / scales.episode_cycles, batch_shape + (n, 1)
+    )
     columns = [
         (positions - np.asarray(scales.centre_m)) / np.asarray(scales.half_extent_m),
         np.stack([np.cos(eta[..., 2]), np.sin(eta[..., 2])], axis=-1),
@@ -218,8 +238,30 @@ def build_observations(
 
 # ---------------------------------------------------------------------------------------------- compiled
 @njit(inline="always")
-def _observe_copy(b, eta, nu, current, current_stride, density, cycle, centroids, with_centroid, centre, half, relative,
-                  body_scale, current_scale, density_peak, episode_cycles, low, high, offsets, out, distance, order):
+def _observe_copy(
+    b,
+    eta,
+    nu,
+    current,
+    current_stride,
+    density,
+    cycle,
+    centroids,
+    with_centroid,
+    centre,
+    half,
+    relative,
+    body_scale,
+    current_scale,
+    density_peak,
+    episode_cycles,
+    low,
+    high,
+    offsets,
+    out,
+    distance,
+    order,
+):
     """Row ``b`` of :func:`_observation_kernel`; ``distance`` and ``order`` are (n,) work arrays."""
     n = eta.shape[1]
     time = np.float64(cycle[b]) / episode_cycles
@@ -227,9 +269,12 @@ def _observe_copy(b, eta, nu, current, current_stride, density, cycle, centroids
         row = out[b, i]
         px, py = eta[b, i, 0], eta[b, i, 1]
         values = (
-            (offsets[0], (px - centre[0]) / half[0]), (offsets[0] + 1, (py - centre[1]) / half[1]),
-            (offsets[1], math.cos(eta[b, i, 2])), (offsets[1] + 1, math.sin(eta[b, i, 2])),
-            (offsets[2], nu[b, i, 0] / body_scale[0]), (offsets[2] + 1, nu[b, i, 1] / body_scale[1]),
+            (offsets[0], (px - centre[0]) / half[0]),
+            (offsets[0] + 1, (py - centre[1]) / half[1]),
+            (offsets[1], math.cos(eta[b, i, 2])),
+            (offsets[1] + 1, math.sin(eta[b, i, 2])),
+            (offsets[2], nu[b, i, 0] / body_scale[0]),
+            (offsets[2] + 1, nu[b, i, 1] / body_scale[1]),
             (offsets[2] + 2, nu[b, i, 2] / body_scale[2]),
             (offsets[3], current[b, i * current_stride, 0] / current_scale),
             (offsets[3] + 1, current[b, i * current_stride, 1] / current_scale),
@@ -270,8 +315,27 @@ def _observe_copy(b, eta, nu, current, current_stride, density, cycle, centroids
 
 
 @njit
-def _observation_kernel(eta, nu, current, current_stride, density, cycle, centroids, with_centroid, centre, half, relative,
-                        body_scale, current_scale, density_peak, episode_cycles, low, high, offsets, out):
+def _observation_kernel(
+    eta,
+    nu,
+    current,
+    current_stride,
+    density,
+    cycle,
+    centroids,
+    with_centroid,
+    centre,
+    half,
+    relative,
+    body_scale,
+    current_scale,
+    density_peak,
+    episode_cycles,
+    low,
+    high,
+    offsets,
+    out,
+):
     """:func:`build_observations` for (B, n) vessels into ``out`` (B, n, size) float32.
 
     ``offsets`` are the start columns of position, heading, body_velocity, current, density, neighbours,
@@ -282,22 +346,83 @@ def _observation_kernel(eta, nu, current, current_stride, density, cycle, centro
     distance = np.empty(n)
     order = np.empty(n, dtype=np.int64)
     for b in range(eta.shape[0]):
-        _observe_copy(b, eta, nu, current, current_stride, density, cycle, centroids, with_centroid, centre, half,
-                      relative, body_scale, current_scale, density_peak, episode_cycles, low, high, offsets, out,
-                      distance, order)
+        _observe_copy(
+            b,
+            eta,
+            nu,
+            current,
+            current_stride,
+            density,
+            cycle,
+            centroids,
+            with_centroid,
+            centre,
+            half,
+            relative,
+            body_scale,
+            current_scale,
+            density_peak,
+            episode_cycles,
+            low,
+            high,
+            offsets,
+            out,
+            distance,
+            order,
+        )
 
 
 @njit(parallel=True)
-def _observation_parallel(eta, nu, current, current_stride, density, cycle, centroids, with_centroid, centre, half,
-                          relative, body_scale, current_scale, density_peak, episode_cycles, low, high, offsets, out):
+def _observation_parallel(
+    eta,
+    nu,
+    current,
+    current_stride,
+    density,
+    cycle,
+    centroids,
+    with_centroid,
+    centre,
+    half,
+    relative,
+    body_scale,
+    current_scale,
+    density_peak,
+    episode_cycles,
+    low,
+    high,
+    offsets,
+    out,
+):
     """:func:`_observation_kernel` with the copies spread over the cores (the same values)."""
     n = eta.shape[1]
     for b in prange(eta.shape[0]):
         distance = np.empty(n)
         order = np.empty(n, dtype=np.int64)
-        _observe_copy(b, eta, nu, current, current_stride, density, cycle, centroids, with_centroid, centre, half,
-                      relative, body_scale, current_scale, density_peak, episode_cycles, low, high, offsets, out,
-                      distance, order)
+        _observe_copy(
+            b,
+            eta,
+            nu,
+            current,
+            current_stride,
+            density,
+            cycle,
+            centroids,
+            with_centroid,
+            centre,
+            half,
+            relative,
+            body_scale,
+            current_scale,
+            density_peak,
+            episode_cycles,
+            low,
+            high,
+            offsets,
+            out,
+            distance,
+            order,
+        )
 
 
 def build_observations_compiled(
@@ -334,11 +459,27 @@ def build_observations_compiled(
         cycle = np.full(batch, float(cycle))
     out = np.empty((batch, n, layout.size), dtype=np.float32)
     run = _observation_parallel if parallel and batch > 1 else _observation_kernel
-    run(eta, nu, current, stride, density, cycle,
-                        centroids if with_centroid else eta[..., :2], with_centroid,
-                        np.asarray(scales.centre_m, dtype=np.float64), np.asarray(scales.half_extent_m, dtype=np.float64),
-                        float(scales.relative_m), np.array([scales.speed_mps, scales.speed_mps, scales.yaw_rate_radps]),
-                        float(scales.current_mps), peak, float(scales.episode_cycles), low, high, offsets, out)
+    run(
+        eta,
+        nu,
+        current,
+        stride,
+        density,
+        cycle,
+        centroids if with_centroid else eta[..., :2],
+        with_centroid,
+        np.asarray(scales.centre_m, dtype=np.float64),
+        np.asarray(scales.half_extent_m, dtype=np.float64),
+        float(scales.relative_m),
+        np.array([scales.speed_mps, scales.speed_mps, scales.yaw_rate_radps]),
+        float(scales.current_mps),
+        peak,
+        float(scales.episode_cycles),
+        low,
+        high,
+        offsets,
+        out,
+    )
     return out
 
 

@@ -123,7 +123,9 @@ def cell_statistics(
     flat_weight = weight.reshape(-1)
 
     def per_vessel(values: FloatArray) -> FloatArray:
-        return np.bincount(flat_index, weights=values, minlength=n_batch * n_vessels).reshape(batch_shape + (n_vessels,))
+        return np.bincount(flat_index, weights=values, minlength=n_batch * n_vessels).reshape(
+            batch_shape + (n_vessels,)
+        )
 
     masses = per_vessel(flat_weight)
     first_x = per_vessel((weight * points[:, 0]).reshape(-1))

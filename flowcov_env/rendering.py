@@ -10,7 +10,6 @@ from __future__ import annotations
 from typing import TYPE_CHECKING, Any
 
 import matplotlib
-
 import numpy as np
 from numpy.typing import NDArray
 
@@ -100,8 +99,16 @@ def draw_coverage(
         xs = np.linspace(x_min, x_max, 7)[1:-1]
         ys = np.linspace(y_min, y_max, 7)[1:-1]
         gx, gy = np.meshgrid(xs, ys)
-        ax.quiver(gx, gy, np.full_like(gx, current[0]), np.full_like(gy, current[1]), color="tab:blue", alpha=0.6,
-                  angles="xy", width=0.004)
+        ax.quiver(
+            gx,
+            gy,
+            np.full_like(gx, current[0]),
+            np.full_like(gy, current[1]),
+            color="tab:blue",
+            alpha=0.6,
+            angles="xy",
+            width=0.004,
+        )
     ax.set_xlim(x_min, x_max)
     ax.set_ylim(y_min, y_max)
     ax.set_aspect("equal")
@@ -112,8 +119,14 @@ def draw_coverage(
 class CoverageRenderer:
     """One matplotlib figure bound to an environment; ``draw()`` returns an RGB frame (uint8 H×W×3)."""
 
-    def __init__(self, env: FlowCoverageEnv, interactive: bool = False, size_inches: float = 6.0, dpi: int = 100,
-                 track_length: int = 60) -> None:
+    def __init__(
+        self,
+        env: FlowCoverageEnv,
+        interactive: bool = False,
+        size_inches: float = 6.0,
+        dpi: int = 100,
+        track_length: int = 60,
+    ) -> None:
         if not interactive:
             from matplotlib.backends.backend_agg import FigureCanvasAgg
             from matplotlib.figure import Figure
@@ -136,10 +149,22 @@ class CoverageRenderer:
         eta, _ = env.vessel_states
         stats = env.partition_statistics()
         w = env.current(np.zeros((1, 2)))[0]
-        draw_coverage(ax, env.grid, env.density_grid, stats.labels, eta[:, :2], eta[:, 2],
-                      env.tracks[-self._track_length:], w, stats.centroids)
-        ax.set_title(f"t = {env.time:.1f} s   H/H_ref = {float(stats.total_cost) / env.cost_reference:.4f}   "
-                     f"|w| = {np.hypot(*w):.2f} m/s", fontsize=9)
+        draw_coverage(
+            ax,
+            env.grid,
+            env.density_grid,
+            stats.labels,
+            eta[:, :2],
+            eta[:, 2],
+            env.tracks[-self._track_length :],
+            w,
+            stats.centroids,
+        )
+        ax.set_title(
+            f"t = {env.time:.1f} s   H/H_ref = {float(stats.total_cost) / env.cost_reference:.4f}   "
+            f"|w| = {np.hypot(*w):.2f} m/s",
+            fontsize=9,
+        )
         fig.tight_layout()
         fig.canvas.draw()
         frame = np.asarray(fig.canvas.buffer_rgba())[..., :3].copy()

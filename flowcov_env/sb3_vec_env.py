@@ -11,7 +11,8 @@ Episode ends: every vessel of a copy ends at the same step; ``done = terminated 
 ``info["TimeLimit.truncated"] = truncated and not terminated``, and on a done row
 ``info["terminal_observation"]`` is that vessel's last observation of the finished episode (the returned
 row is already the first of the next one). Each row's info also carries ``coverage_cost`` (H of its copy,
-unnormalised) and ``normalized_cost`` (H/H_ref); ``full_infos=True`` adds the single env's per-agent entries (``cell_cost``, ``cell_mass``,
+unnormalised) and ``normalized_cost`` (H/H_ref); ``full_infos=True`` adds the single env's per-agent
+entries (``cell_cost``, ``cell_mass``,
 ``position``, ``centroid``, ``numerical_failure``) at the price of building them for every row.
 
 Needs ``stable-baselines3`` (the ``train`` extra); the rest of ``flowcov_env`` does not.
@@ -41,8 +42,14 @@ class FlowCoverageVecEnv(VecEnv):
         parallel: spread the copies over the CPU cores (numba threads; off by default).
     """
 
-    def __init__(self, n_copies: int, scenario: str | ScenarioConfig = "default", full_infos: bool = False,
-                 parallel: bool | None = None, **overrides: Any) -> None:
+    def __init__(
+        self,
+        n_copies: int,
+        scenario: str | ScenarioConfig = "default",
+        full_infos: bool = False,
+        parallel: bool | None = None,
+        **overrides: Any,
+    ) -> None:
         self.env = BatchedFlowCoverageEnv(n_copies, scenario=scenario, parallel=parallel, **overrides)
         self.n_copies, self.n_agents = self.env.num_envs, self.env.n_agents
         self.possible_agents = list(self.env.possible_agents)
@@ -68,8 +75,10 @@ class FlowCoverageVecEnv(VecEnv):
     def step_async(self, actions: np.ndarray) -> None:
         actions = np.asarray(actions)
         if actions.shape != (self.num_envs, 2):
-            raise ValueError(f"actions must have shape (num_envs, 2) = {(self.num_envs, 2)} "
-                             f"({self.n_copies} copies × {self.n_agents} agents), got {actions.shape}")
+            raise ValueError(
+                f"actions must have shape (num_envs, 2) = {(self.num_envs, 2)} "
+                f"({self.n_copies} copies × {self.n_agents} agents), got {actions.shape}"
+            )
         self._actions = actions
 
     def step_wait(self):
@@ -81,19 +90,27 @@ class FlowCoverageVecEnv(VecEnv):
         row_infos = self._row_infos(infos, infos["done"], truncated & ~terminated, infos["final_observation"])
         return (obs.reshape(self.num_envs, -1), rewards.reshape(-1).astype(np.float32), done.reshape(-1), row_infos)
 
-    def _row_infos(self, infos: dict[str, Any], done: np.ndarray, time_limit: np.ndarray | None,
-                   final: np.ndarray | None) -> list[dict[str, Any]]:
+    def _row_infos(
+        self, infos: dict[str, Any], done: np.ndarray, time_limit: np.ndarray | None, final: np.ndarray | None
+    ) -> list[dict[str, Any]]:
         n = self.n_agents
         costs, normalized = infos["coverage_cost"].tolist(), infos["normalized_cost"].tolist()
-        rows = [{"TimeLimit.truncated": False, "coverage_cost": costs[row // n], "normalized_cost": normalized[row // n]}
-                for row in range(self.num_envs)]
+        rows = [
+            {"TimeLimit.truncated": False, "coverage_cost": costs[row // n], "normalized_cost": normalized[row // n]}
+            for row in range(self.num_envs)
+        ]
         if self.full_infos:
             cell_cost, cell_mass = infos["cell_cost"].tolist(), infos["cell_mass"].tolist()
             failed = infos["numerical_failure"].tolist()
             for row, info in enumerate(rows):
                 b, i = divmod(row, n)
-                info.update(cell_cost=cell_cost[b][i], cell_mass=cell_mass[b][i], position=infos["position"][b, i],
-                            centroid=infos["centroid"][b, i], numerical_failure=failed[b])
+                info.update(
+                    cell_cost=cell_cost[b][i],
+                    cell_mass=cell_mass[b][i],
+                    position=infos["position"][b, i],
+                    centroid=infos["centroid"][b, i],
+                    numerical_failure=failed[b],
+                )
         for b in np.flatnonzero(done):
             for i in range(n):
                 info = rows[b * n + i]

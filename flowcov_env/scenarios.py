@@ -111,7 +111,8 @@ class ScenarioConfig:
         boundary_penalty_shape: ``"linear"`` in that distance, or ``"saturating"``: boundary_penalty·tanh(it),
             never more than ``boundary_penalty`` per vessel and decision.
         observation_extras: optional observation features, a subset of ``("centroid",)``.
-        on_numerical_failure: ``"raise"`` a :class:`SimulationError`, or ``"truncate"`` with ``infos[a]["numerical_failure"]``.
+        on_numerical_failure: ``"raise"`` a :class:`SimulationError`, or ``"truncate"`` with
+            ``infos[a]["numerical_failure"]``.
     """
 
     name: str = "custom"
@@ -144,36 +145,68 @@ class ScenarioConfig:
 
         require(isinstance(self.n_vessels, int) and self.n_vessels >= 1, "n_vessels", "must be an integer ≥ 1")
         x_min, x_max, y_min, y_max = self.region
-        require(all(math.isfinite(v) for v in self.region) and x_max > x_min and y_max > y_min,
-                "region", "must be finite (x_min, x_max, y_min, y_max) with max > min, in m")
-        require(isinstance(self.grid_cells, int) and 8 <= self.grid_cells <= 1024, "grid_cells", "must be an integer in [8, 1024]")
+        require(
+            all(math.isfinite(v) for v in self.region) and x_max > x_min and y_max > y_min,
+            "region",
+            "must be finite (x_min, x_max, y_min, y_max) with max > min, in m",
+        )
+        require(
+            isinstance(self.grid_cells, int) and 8 <= self.grid_cells <= 1024,
+            "grid_cells",
+            "must be an integer in [8, 1024]",
+        )
         require(0.0 <= self.parameter_spread < 1.0, "parameter_spread", "must be in [0, 1)")
         require(math.isfinite(self.control_period) and self.control_period > 0, "control_period", "must be > 0 s")
-        require(isinstance(self.physics_substeps, int) and self.physics_substeps >= 1, "physics_substeps", "must be an integer ≥ 1")
+        require(
+            isinstance(self.physics_substeps, int) and self.physics_substeps >= 1,
+            "physics_substeps",
+            "must be an integer ≥ 1",
+        )
         require(isinstance(self.max_cycles, int) and self.max_cycles >= 1, "max_cycles", "must be an integer ≥ 1")
         require(self.action_mode in ACTION_MODES, "action_mode", f"must be one of {ACTION_MODES}")
         require(isinstance(self.waypoint, WaypointConfig), "waypoint", "must be a WaypointConfig")
         periods = self.waypoint.hold / self.control_period
-        require(abs(periods - round(periods)) < 1e-9 and round(periods) >= 1, "waypoint",
-                f"hold must be a whole number ≥ 1 of control periods ({self.control_period} s)")
+        require(
+            abs(periods - round(periods)) < 1e-9 and round(periods) >= 1,
+            "waypoint",
+            f"hold must be a whole number ≥ 1 of control periods ({self.control_period} s)",
+        )
         if self.action_mode == "waypoint":
-            require(self.max_cycles % round(periods) == 0, "max_cycles",
-                    f"must be a multiple of the {round(periods)} control periods a waypoint step spans")
+            require(
+                self.max_cycles % round(periods) == 0,
+                "max_cycles",
+                f"must be a multiple of the {round(periods)} control periods a waypoint step spans",
+            )
         require(self.speed_setpoint_max > 0, "speed_setpoint_max", "must be > 0 m/s")
         require(self.yaw_rate_setpoint_max > 0, "yaw_rate_setpoint_max", "must be > 0 rad/s")
         require(self.tracking_gain > 0, "tracking_gain", "must be > 0 1/s")
         require(self.reward in ("team", "improvement", "local"), "reward", "must be 'team', 'improvement' or 'local'")
         require(math.isfinite(self.boundary_penalty) and self.boundary_penalty >= 0, "boundary_penalty", "must be ≥ 0")
-        require(self.boundary_penalty_shape in ("linear", "saturating"), "boundary_penalty_shape",
-                "must be 'linear' or 'saturating'")
-        require(set(self.observation_extras) <= set(OBSERVATION_EXTRAS), "observation_extras", f"must be a subset of {OBSERVATION_EXTRAS}")
-        require(self.on_numerical_failure in ("raise", "truncate"), "on_numerical_failure", "must be 'raise' or 'truncate'")
+        require(
+            self.boundary_penalty_shape in ("linear", "saturating"),
+            "boundary_penalty_shape",
+            "must be 'linear' or 'saturating'",
+        )
+        require(
+            set(self.observation_extras) <= set(OBSERVATION_EXTRAS),
+            "observation_extras",
+            f"must be a subset of {OBSERVATION_EXTRAS}",
+        )
+        require(
+            self.on_numerical_failure in ("raise", "truncate"), "on_numerical_failure", "must be 'raise' or 'truncate'"
+        )
         require(isinstance(self.current, CurrentField), "current", "must be a CurrentField")
         physics_step = self.control_period / self.physics_substeps
         # RK4 is stable for h·λ ≲ 2.8; the fastest mode of (3) is the yaw mode d_r/m_r.
-        fastest_rate = max(self.vessel.d_u / self.vessel.m_u, self.vessel.d_v / self.vessel.m_v, self.vessel.d_r / self.vessel.m_r)
-        require(physics_step * fastest_rate * (1 + self.parameter_spread) < 2.0, "physics_substeps",
-                f"gives a physics step of {physics_step:.3g} s, too long for the vessel's fastest mode ({fastest_rate:.3g} 1/s)")
+        fastest_rate = max(
+            self.vessel.d_u / self.vessel.m_u, self.vessel.d_v / self.vessel.m_v, self.vessel.d_r / self.vessel.m_r
+        )
+        require(
+            physics_step * fastest_rate * (1 + self.parameter_spread) < 2.0,
+            "physics_substeps",
+            f"gives a physics step of {physics_step:.3g} s, too long for the vessel's fastest mode "
+            f"({fastest_rate:.3g} 1/s)",
+        )
         if self.metric.kind == "warped":
             horizon = self.control_period * self.max_cycles
             fastest_current = self.current.max_speed(horizon)
@@ -222,7 +255,9 @@ def _override_section(key: str, current_value: Any, value: Any) -> Any:
     if key == "current" and "kind" in value:
         kind = value.pop("kind")
         if kind not in CURRENT_KINDS:
-            raise ValueError(f"unknown current kind {kind!r}{_suggest(kind, CURRENT_KINDS)}; known: {sorted(CURRENT_KINDS)}")
+            raise ValueError(
+                f"unknown current kind {kind!r}{_suggest(kind, CURRENT_KINDS)}; known: {sorted(CURRENT_KINDS)}"
+            )
         cls = CURRENT_KINDS[kind]
         target = cls() if not isinstance(current_value, cls) else current_value
     names = {f.name for f in dataclasses.fields(target)}
@@ -250,23 +285,33 @@ def _default() -> ScenarioConfig:
 
 
 def _still_water() -> ScenarioConfig:
-    return dataclasses.replace(_default(), name="still_water", current=ZeroCurrent(), metric=MetricConfig(kind="euclidean"))
+    return dataclasses.replace(
+        _default(), name="still_water", current=ZeroCurrent(), metric=MetricConfig(kind="euclidean")
+    )
 
 
 def _gauss_markov() -> ScenarioConfig:
     return dataclasses.replace(
         _default(),
         name="gauss_markov",
-        current=GaussMarkovCurrent(mean_speed=0.25, speed_rate=0.02, speed_noise=0.02, speed_bounds=(0.0, 0.45),
-                                   mean_direction=0.5, direction_rate=0.02, direction_noise=0.05,
-                                   direction_spread=math.pi / 2),
+        current=GaussMarkovCurrent(
+            mean_speed=0.25,
+            speed_rate=0.02,
+            speed_noise=0.02,
+            speed_bounds=(0.0, 0.45),
+            mean_direction=0.5,
+            direction_rate=0.02,
+            direction_noise=0.05,
+            direction_spread=math.pi / 2,
+        ),
     )
 
 
 def _strong_current() -> ScenarioConfig:
     """The default with a tide of half the metric speed: (0.3, 0.1) m/s + 0.2 m/s turning once per 900 s."""
     return dataclasses.replace(
-        _default(), name="strong_current",
+        _default(),
+        name="strong_current",
         current=RotaryTidalCurrent(mean=(0.3, 0.1), amplitude=0.2, period=900.0, phase=0.0),
     )
 

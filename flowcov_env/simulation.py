@@ -39,7 +39,8 @@ class SimulationError(FloatingPointError):
 
 def validate_action_array(actions: object, shape: tuple[int, int, int], agents: Sequence[str]) -> FloatArray:
     """``actions`` as a float64 array of ``shape`` (B, n, 2) clipped to [−1, 1]; refuses with ``ValueError``
-    a wrong shape or type, complex values, NaN or inf (naming the copy and the agent)."""
+    a wrong shape or type, complex values, NaN or inf (naming the copy and the agent).
+    """
     array = np.asarray(actions)
     if array.dtype.kind not in "biuf":
         raise ValueError(f"actions must be real numbers, got dtype {array.dtype}")
@@ -122,10 +123,17 @@ class Simulation:
 
     def restart(self, copies: NDArray[np.int64]) -> CellStatistics:
         """Start a new episode in ``copies`` (their generators continue); returns their partition. The
-        statistics of the other copies are kept; the step's own are replaced by copy, not in place."""
+        statistics of the other copies are kept; the step's own are replaced by copy, not in place.
+        """
         self._draw(copies)
-        stats = core.partition(self.model, self.eta[copies, :, :2], self.density[copies], self.current_state[copies],
-                               self.time[copies], parallel=self.parallel)
+        stats = core.partition(
+            self.model,
+            self.eta[copies, :, :2],
+            self.density[copies],
+            self.current_state[copies],
+            self.time[copies],
+            parallel=self.parallel,
+        )
         fields = ("labels", "masses", "centroids", "cell_costs", "unreachable_mass")
         merged = {name: getattr(self.stats, name).copy() for name in fields}
         for name in fields:
@@ -174,8 +182,9 @@ class Simulation:
             if waypoint:
                 current = core.current_at_vessels(model, current_state, eta[..., :2], time)
                 setpoint = core.waypoint_setpoints(model, eta, targets, current)
-            eta_next, nu_next, tau_next, bad = core.integrate(model, eta, nu, self.coefficients, setpoint,
-                                                              current_state, time, parallel=self.parallel)
+            eta_next, nu_next, tau_next, bad = core.integrate(
+                model, eta, nu, self.coefficients, setpoint, current_state, time, parallel=self.parallel
+            )
             now_failed = bad.any(axis=-1) & ~failed
             if now_failed.any():
                 b = int(np.flatnonzero(now_failed)[0])
@@ -190,7 +199,10 @@ class Simulation:
                 tau_next = np.where(keep, tau_mean, tau_next)
             moving = ~failed
             eta, nu, tau_mean = eta_next, nu_next, tau_next
-            effort = effort + (np.sum((tau_mean / model.action_scale) ** 2, axis=-1) * config.control_period) * moving[:, None]
+            effort = (
+                effort
+                + (np.sum((tau_mean / model.action_scale) ** 2, axis=-1) * config.control_period) * moving[:, None]
+            )
             current_state = self._advance_current(current_state, time, moving)
             time = np.where(moving, time + config.control_period, time)
             cycle = cycle + moving
@@ -214,23 +226,44 @@ class Simulation:
             state[index] = core.advance_current(self.model, state[index], time[index], [self.rngs[b] for b in index])
         return state
 
-    def _divergence_message(self, b: int, t: float, cycle: int, eta: FloatArray, nu: FloatArray,
-                            bad: NDArray[np.bool_]) -> str:
+    def _divergence_message(
+        self, b: int, t: float, cycle: int, eta: FloatArray, nu: FloatArray, bad: NDArray[np.bool_]
+    ) -> str:
         which = [self.agents[i] for i in np.flatnonzero(bad)]
         where = f" in copy {b}" if self.num_copies > 1 else ""
-        return (f"vessel state diverged{where} at t = {t:.6g} s (cycle {cycle}) for {which}: "
-                f"eta = {eta[bad].tolist()}, nu = {nu[bad].tolist()}; the env state was not changed")
+        return (
+            f"vessel state diverged{where} at t = {t:.6g} s (cycle {cycle}) for {which}: "
+            f"eta = {eta[bad].tolist()}, nu = {nu[bad].tolist()}; the env state was not changed"
+        )
 
     # ------------------------------------------------------------------ snapshots
-    _STATE_FIELDS = ("eta", "nu", "coefficients", "centres", "weights", "density", "current_state", "cost_reference",
-                     "density_peak", "time", "cycle", "last_tau", "effort", "targets", "previous_cost")
+    _STATE_FIELDS = (
+        "eta",
+        "nu",
+        "coefficients",
+        "centres",
+        "weights",
+        "density",
+        "current_state",
+        "cost_reference",
+        "density_peak",
+        "time",
+        "cycle",
+        "last_tau",
+        "effort",
+        "targets",
+        "previous_cost",
+    )
 
     def get_state(self) -> dict[str, Any]:
         """Everything that determines the copies' future (arrays, partition, generators), as plain data: a
-        simulation given it by :meth:`set_state` continues bit for bit (a killed training run resumes)."""
+        simulation given it by :meth:`set_state` continues bit for bit (a killed training run resumes).
+        """
         return {
             "arrays": {name: getattr(self, name).copy() for name in self._STATE_FIELDS},
-            "stats": None if self.stats is None else {name: np.array(value) for name, value in vars(self.stats).items()},
+            "stats": None
+            if self.stats is None
+            else {name: np.array(value) for name, value in vars(self.stats).items()},
             "rngs": [rng.bit_generator.state for rng in self.rngs],
         }
 
@@ -239,12 +272,13 @@ class Simulation:
         for name in self._STATE_FIELDS:
             value = np.asarray(state["arrays"][name])
             if value.shape != getattr(self, name).shape:
-                raise ValueError(f"snapshot field {name!r} has shape {value.shape}, this simulation "
-                                 f"{getattr(self, name).shape}")
+                raise ValueError(
+                    f"snapshot field {name!r} has shape {value.shape}, this simulation {getattr(self, name).shape}"
+                )
             setattr(self, name, value.copy())
         if len(state["rngs"]) != self.num_copies:
             raise ValueError(f"snapshot has {len(state['rngs'])} generators, this simulation {self.num_copies} copies")
-        for rng, rng_state in zip(self.rngs, state["rngs"]):
+        for rng, rng_state in zip(self.rngs, state["rngs"], strict=True):
             rng.bit_generator.state = rng_state
         self.stats = None if state["stats"] is None else CellStatistics(**state["stats"])
         self.scales = core.observation_scales(self.model, self.density_peak)
@@ -253,29 +287,60 @@ class Simulation:
     def partition(self, positions: FloatArray | None = None) -> CellStatistics:
         """The partition of every copy at ``positions`` (B, n, 2) m (the vessels' by default), now."""
         positions = self.eta[..., :2] if positions is None else positions
-        return core.partition(self.model, positions, self.density, self.current_state, self.time,
-                              parallel=self.parallel)
+        return core.partition(
+            self.model, positions, self.density, self.current_state, self.time, parallel=self.parallel
+        )
 
     def observe(self) -> NDArray[np.float32]:
         """Observations (B, n, obs) float32 of the present state."""
-        return core.observe(self.model, self.scales, self.eta, self.nu, self.current_state, self.time, self.centres,
-                            self.weights, self.cycle, self.stats.centroids, self.parallel)
+        return core.observe(
+            self.model,
+            self.scales,
+            self.eta,
+            self.nu,
+            self.current_state,
+            self.time,
+            self.centres,
+            self.weights,
+            self.cycle,
+            self.stats.centroids,
+            self.parallel,
+        )
 
     def observe_copies(self, copies: NDArray[np.int64], stats: CellStatistics) -> NDArray[np.float32]:
         """Observations of ``copies`` only, with their partition ``stats``."""
-        return core.observe(self.model, core.observation_scales(self.model, self.density_peak[copies]),
-                            self.eta[copies], self.nu[copies], self.current_state[copies], self.time[copies],
-                            self.centres[copies], self.weights[copies], self.cycle[copies], stats.centroids,
-                            self.parallel)
+        return core.observe(
+            self.model,
+            core.observation_scales(self.model, self.density_peak[copies]),
+            self.eta[copies],
+            self.nu[copies],
+            self.current_state[copies],
+            self.time[copies],
+            self.centres[copies],
+            self.weights[copies],
+            self.cycle[copies],
+            stats.centroids,
+            self.parallel,
+        )
 
     def state(self) -> NDArray[np.float32]:
         """Global state (B, size) (:class:`~flowcov_env.observation.StateLayout`)."""
-        return core.global_state(self.model, self.scales, self.eta, self.nu, self.current_state, self.time,
-                                 self.centres, self.weights, self.cycle)
+        return core.global_state(
+            self.model,
+            self.scales,
+            self.eta,
+            self.nu,
+            self.current_state,
+            self.time,
+            self.centres,
+            self.weights,
+            self.cycle,
+        )
 
     def infos(self, failed: NDArray[np.bool_]) -> dict[str, FloatArray]:
         """The step's information as arrays: costs (H and H/H_ref (B,), H_i, M_i (B, n)), positions,
-        centroids and waypoints (B, n, 2) m, and which copies failed."""
+        centroids and waypoints (B, n, 2) m, and which copies failed.
+        """
         stats = self.stats
         return {
             "coverage_cost": stats.total_cost,

@@ -12,9 +12,9 @@ each physics substep and the current evaluated at the vessel's own position at e
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable
-import dataclasses
 from dataclasses import dataclass, fields
 
 import numpy as np
@@ -109,10 +109,16 @@ class VesselParams:
         """
         lam = float(scale)
         return VesselParams(
-            m_u=self.m_u * lam**3, m_v=self.m_v * lam**3, m_r=self.m_r * lam**5,
-            d_u=self.d_u * lam**2.5, d_v=self.d_v * lam**2.5, d_r=self.d_r * lam**4.5,
-            thrust_max=self.thrust_max * lam**3, torque_max=self.torque_max * lam**4,
-            length=self.length * lam, source=source,
+            m_u=self.m_u * lam**3,
+            m_v=self.m_v * lam**3,
+            m_r=self.m_r * lam**5,
+            d_u=self.d_u * lam**2.5,
+            d_v=self.d_v * lam**2.5,
+            d_r=self.d_r * lam**4.5,
+            thrust_max=self.thrust_max * lam**3,
+            torque_max=self.torque_max * lam**4,
+            length=self.length * lam,
+            source=source,
         )
 
 
@@ -120,8 +126,15 @@ class VesselParams:
 #: MODEL.md §3 and the under-actuated control literature it cites; thrust and torque bounds chosen so the
 #: full-thrust speed is 1.39 m/s and the full-torque yaw rate 0.79 rad/s.
 CYBERSHIP2 = VesselParams(
-    m_u=25.8, m_v=33.8, m_r=2.76, d_u=0.72, d_v=0.86, d_r=1.90,
-    thrust_max=1.0, torque_max=1.5, length=1.255,
+    m_u=25.8,
+    m_v=33.8,
+    m_r=2.76,
+    d_u=0.72,
+    d_v=0.86,
+    d_r=1.90,
+    thrust_max=1.0,
+    torque_max=1.5,
+    length=1.255,
     source="CyberShip II linear model (MODEL.md §3), actuator bounds set by flowcov_env",
 )
 
@@ -156,7 +169,7 @@ def kinematic_rates(psi, u, v, r, w_x, w_y):
 
 
 def rk4_stage(y, k, step):
-    """y + step·k, the state at an intermediate RK4 stage (step = h/2 or h)."""
+    """Y + step·k, the state at an intermediate RK4 stage (step = h/2 or h)."""
     return y + step * k
 
 
@@ -169,15 +182,24 @@ def tracking_law(u, v, r, u_star, r_star, m_u, m_v, m_r, d_u, d_r, gain, thrust_
     """Thrust and torque of the velocity inner loop (see :func:`velocity_tracking_input`), clipped."""
     tau_u = m_u * gain * (u_star - u) + d_u * u - m_v * v * r
     tau_r = m_r * gain * (r_star - r) + d_r * r - (m_u - m_v) * u * v
-    return (np.minimum(np.maximum(tau_u, -thrust_max), thrust_max),
-            np.minimum(np.maximum(tau_r, -torque_max), torque_max))
+    return (
+        np.minimum(np.maximum(tau_u, -thrust_max), thrust_max),
+        np.minimum(np.maximum(tau_r, -torque_max), torque_max),
+    )
 
 
 def state_is_sound(x, y, psi, u, v, r, speed_limit):
     """True where a vessel's state is finite and its surge and sway speeds within ``speed_limit`` (m/s);
-    beyond is a numerical blow-up, not physics. For arrays and scalars."""
-    return (np.isfinite(x) & np.isfinite(y) & np.isfinite(psi) & np.isfinite(r)
-            & (np.abs(u) <= speed_limit) & (np.abs(v) <= speed_limit))
+    beyond is a numerical blow-up, not physics. For arrays and scalars.
+    """
+    return (
+        np.isfinite(x)
+        & np.isfinite(y)
+        & np.isfinite(psi)
+        & np.isfinite(r)
+        & (np.abs(u) <= speed_limit)
+        & (np.abs(v) <= speed_limit)
+    )
 
 
 def body_acceleration(nu: FloatArray, tau: FloatArray, coefficients: FloatArray) -> FloatArray:
@@ -189,14 +211,16 @@ def body_acceleration(nu: FloatArray, tau: FloatArray, coefficients: FloatArray)
         coefficients: (..., 6) model coefficients, :data:`COEFFICIENT_NAMES`.
     """
     m_u, m_v, m_r, d_u, d_v, d_r = (coefficients[..., k] for k in range(6))
-    return np.stack(body_rates(nu[..., 0], nu[..., 1], nu[..., 2], tau[..., 0], tau[..., 1],
-                               m_u, m_v, m_r, d_u, d_v, d_r), axis=-1)
+    return np.stack(
+        body_rates(nu[..., 0], nu[..., 1], nu[..., 2], tau[..., 0], tau[..., 1], m_u, m_v, m_r, d_u, d_v, d_r), axis=-1
+    )
 
 
 def earth_rates(eta: FloatArray, nu: FloatArray, current: FloatArray) -> FloatArray:
     """η̇ from the kinematics (2): the through-water velocity rotated to earth plus the current (m/s)."""
-    return np.stack(kinematic_rates(eta[..., 2], nu[..., 0], nu[..., 1], nu[..., 2], current[..., 0], current[..., 1]),
-                    axis=-1)
+    return np.stack(
+        kinematic_rates(eta[..., 2], nu[..., 0], nu[..., 1], nu[..., 2], current[..., 0], current[..., 1]), axis=-1
+    )
 
 
 CurrentAt = Callable[[FloatArray, float], FloatArray]
@@ -216,6 +240,7 @@ def rk4_substep(
     ``current_at(positions, time)`` returns w (m/s) at earth positions ``(..., 2)``; it is called at the
     four RK4 stages, so a time-varying or spatially varying current is felt where the vessel is.
     """
+
     def rates(eta_s: FloatArray, nu_s: FloatArray, t_s: float | FloatArray) -> tuple[FloatArray, FloatArray]:
         return earth_rates(eta_s, nu_s, current_at(eta_s[..., :2], t_s)), body_acceleration(nu_s, tau, coefficients)
 
@@ -244,8 +269,24 @@ def velocity_tracking_input(
         limits: (2,) (thrust_max, torque_max).
     """
     m_u, m_v, m_r, d_u, _, d_r = nominal
-    return np.stack(tracking_law(nu[..., 0], nu[..., 1], nu[..., 2], setpoint[..., 0], setpoint[..., 1],
-                                 m_u, m_v, m_r, d_u, d_r, gain, limits[0], limits[1]), axis=-1)
+    return np.stack(
+        tracking_law(
+            nu[..., 0],
+            nu[..., 1],
+            nu[..., 2],
+            setpoint[..., 0],
+            setpoint[..., 1],
+            m_u,
+            m_v,
+            m_r,
+            d_u,
+            d_r,
+            gain,
+            limits[0],
+            limits[1],
+        ),
+        axis=-1,
+    )
 
 
 # ---------------------------------------------------------------------------------------------- compiled
@@ -260,8 +301,25 @@ _state_is_sound = njit(inline="always")(state_is_sound)
 
 
 @njit
-def _integrate_copy(b, eta, nu, coefficients, tau_fixed, setpoint, velocity_mode, nominal, gain, limits, currents, h,
-                    speed_limit, eta_out, nu_out, tau_mean, sound):
+def _integrate_copy(
+    b,
+    eta,
+    nu,
+    coefficients,
+    tau_fixed,
+    setpoint,
+    velocity_mode,
+    nominal,
+    gain,
+    limits,
+    currents,
+    h,
+    speed_limit,
+    eta_out,
+    nu_out,
+    tau_mean,
+    sound,
+):
     """Copy ``b`` of :func:`integrate_uniform_kernel`."""
     half = 0.5 * h
     substeps = currents.shape[1]
@@ -275,8 +333,21 @@ def _integrate_copy(b, eta, nu, coefficients, tau_fixed, setpoint, velocity_mode
         sum_r = 0.0
         for s in range(substeps):
             if velocity_mode:
-                tau_u, tau_r = _tracking_law(u, v, r, setpoint[b, i, 0], setpoint[b, i, 1], m_u0, m_v0, m_r0,
-                                             d_u0, d_r0, gain, limits[0], limits[1])
+                tau_u, tau_r = _tracking_law(
+                    u,
+                    v,
+                    r,
+                    setpoint[b, i, 0],
+                    setpoint[b, i, 1],
+                    m_u0,
+                    m_v0,
+                    m_r0,
+                    d_u0,
+                    d_r0,
+                    gain,
+                    limits[0],
+                    limits[1],
+                )
             else:
                 tau_u, tau_r = tau_fixed[b, i, 0], tau_fixed[b, i, 1]
             w1x, w1y = currents[b, s, 0, 0], currents[b, s, 0, 1]
@@ -284,15 +355,15 @@ def _integrate_copy(b, eta, nu, coefficients, tau_fixed, setpoint, velocity_mode
             w4x, w4y = currents[b, s, 2, 0], currents[b, s, 2, 1]
             k1x, k1y, k1p = _kinematic_rates(psi, u, v, r, w1x, w1y)
             k1u, k1v, k1r = _body_rates(u, v, r, tau_u, tau_r, m_u, m_v, m_r, d_u, d_v, d_r)
-            x2, y2, p2 = _rk4_stage(x, k1x, half), _rk4_stage(y, k1y, half), _rk4_stage(psi, k1p, half)
+            p2 = _rk4_stage(psi, k1p, half)  # the rates do not depend on x, y in a uniform current
             u2, v2, r2 = _rk4_stage(u, k1u, half), _rk4_stage(v, k1v, half), _rk4_stage(r, k1r, half)
             k2x, k2y, k2p = _kinematic_rates(p2, u2, v2, r2, w2x, w2y)
             k2u, k2v, k2r = _body_rates(u2, v2, r2, tau_u, tau_r, m_u, m_v, m_r, d_u, d_v, d_r)
-            x3, y3, p3 = _rk4_stage(x, k2x, half), _rk4_stage(y, k2y, half), _rk4_stage(psi, k2p, half)
+            p3 = _rk4_stage(psi, k2p, half)
             u3, v3, r3 = _rk4_stage(u, k2u, half), _rk4_stage(v, k2v, half), _rk4_stage(r, k2r, half)
             k3x, k3y, k3p = _kinematic_rates(p3, u3, v3, r3, w2x, w2y)
             k3u, k3v, k3r = _body_rates(u3, v3, r3, tau_u, tau_r, m_u, m_v, m_r, d_u, d_v, d_r)
-            x4, y4, p4 = _rk4_stage(x, k3x, h), _rk4_stage(y, k3y, h), _rk4_stage(psi, k3p, h)
+            p4 = _rk4_stage(psi, k3p, h)
             u4, v4, r4 = _rk4_stage(u, k3u, h), _rk4_stage(v, k3v, h), _rk4_stage(r, k3r, h)
             k4x, k4y, k4p = _kinematic_rates(p4, u4, v4, r4, w4x, w4y)
             k4u, k4v, k4r = _body_rates(u4, v4, r4, tau_u, tau_r, m_u, m_v, m_r, d_u, d_v, d_r)
@@ -312,8 +383,24 @@ def _integrate_copy(b, eta, nu, coefficients, tau_fixed, setpoint, velocity_mode
 
 
 @njit
-def integrate_uniform_kernel(eta, nu, coefficients, tau_fixed, setpoint, velocity_mode, nominal, gain, limits,
-                             currents, h, speed_limit, eta_out, nu_out, tau_mean, sound):
+def integrate_uniform_kernel(
+    eta,
+    nu,
+    coefficients,
+    tau_fixed,
+    setpoint,
+    velocity_mode,
+    nominal,
+    gain,
+    limits,
+    currents,
+    h,
+    speed_limit,
+    eta_out,
+    nu_out,
+    tau_mean,
+    sound,
+):
     """``substeps`` RK4 steps of (2)–(3) for (B, n) vessels in a spatially uniform current.
 
     Args:
@@ -329,14 +416,64 @@ def integrate_uniform_kernel(eta, nu, coefficients, tau_fixed, setpoint, velocit
         sound: (B, n) :func:`state_is_sound` of the final state with ``speed_limit``.
     """
     for b in range(eta.shape[0]):
-        _integrate_copy(b, eta, nu, coefficients, tau_fixed, setpoint, velocity_mode, nominal, gain, limits, currents,
-                        h, speed_limit, eta_out, nu_out, tau_mean, sound)
+        _integrate_copy(
+            b,
+            eta,
+            nu,
+            coefficients,
+            tau_fixed,
+            setpoint,
+            velocity_mode,
+            nominal,
+            gain,
+            limits,
+            currents,
+            h,
+            speed_limit,
+            eta_out,
+            nu_out,
+            tau_mean,
+            sound,
+        )
 
 
 @njit(parallel=True)
-def integrate_uniform_parallel(eta, nu, coefficients, tau_fixed, setpoint, velocity_mode, nominal, gain, limits,
-                               currents, h, speed_limit, eta_out, nu_out, tau_mean, sound):
+def integrate_uniform_parallel(
+    eta,
+    nu,
+    coefficients,
+    tau_fixed,
+    setpoint,
+    velocity_mode,
+    nominal,
+    gain,
+    limits,
+    currents,
+    h,
+    speed_limit,
+    eta_out,
+    nu_out,
+    tau_mean,
+    sound,
+):
     """:func:`integrate_uniform_kernel` with the copies spread over the cores."""
     for b in prange(eta.shape[0]):
-        _integrate_copy(b, eta, nu, coefficients, tau_fixed, setpoint, velocity_mode, nominal, gain, limits, currents,
-                        h, speed_limit, eta_out, nu_out, tau_mean, sound)
+        _integrate_copy(
+            b,
+            eta,
+            nu,
+            coefficients,
+            tau_fixed,
+            setpoint,
+            velocity_mode,
+            nominal,
+            gain,
+            limits,
+            currents,
+            h,
+            speed_limit,
+            eta_out,
+            nu_out,
+            tau_mean,
+            sound,
+        )

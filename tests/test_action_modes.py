@@ -36,7 +36,7 @@ def test_waypoints_are_displacements_clipped_to_q_and_reached_in_still_water():
     env.reset(seed=3)
     start = env.vessel_states[0][:, :2]
     action = np.array([[0.3, -0.2]] * 8)
-    _, _, _, _, infos = env.step(dict(zip(env.agents, action)))
+    _, _, _, _, infos = env.step(dict(zip(env.agents, action, strict=True)))
     expected = np.clip(start + 10.0 * action, 0.0, 60.0)
     np.testing.assert_allclose(env.waypoints, expected)
     np.testing.assert_allclose(infos["asv_0"]["waypoint"], expected[0])
@@ -47,7 +47,9 @@ def test_waypoints_are_displacements_clipped_to_q_and_reached_in_still_water():
 
 def test_waypoint_guidance_holds_station_against_a_current():
     """At its waypoint in a constant current the vessel points into it and makes its speed through the water."""
-    config = make_scenario("still_water", action_mode="waypoint", current={"kind": "constant", "velocity_xy": (0.2, 0.0)})
+    config = make_scenario(
+        "still_water", action_mode="waypoint", current={"kind": "constant", "velocity_xy": (0.2, 0.0)}
+    )
     model = StepModel(config)
     eta = np.array([[[30.0, 30.0, math.pi]]])  # bow into the current (which flows along +x)
     targets = np.array([[[30.0, 30.0]]])
@@ -89,7 +91,7 @@ def test_single_and_batched_waypoint_envs_agree_bit_for_bit():
         actions = rng.uniform(-1, 1, (2, 8, 2))
         obs, rewards, _, _, infos = batched.step(actions)
         for k, single in enumerate(singles):
-            o, r, _, _, i = single.step(dict(zip(single.agents, actions[k])))
+            o, r, _, _, i = single.step(dict(zip(single.agents, actions[k], strict=True)))
             np.testing.assert_array_equal(np.stack(list(o.values())), infos["final_observation"][k])
             np.testing.assert_array_equal(np.array(list(r.values())), rewards[k])
             assert i["asv_0"]["coverage_cost"] == infos["coverage_cost"][k]

@@ -3,29 +3,23 @@
 from __future__ import annotations
 
 import math
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
-if str(ROOT) not in sys.path:  # plain `pytest` does not put the repo root on sys.path
-    sys.path.insert(0, str(ROOT))
-
-from baselines.adaptive_coverage import AdaptiveCoveragePolicy, EstimatedCentroids  # noqa: E402
-from baselines.backstepping import AdaptiveBackstepping, BacksteppingConfig, lyapunov, theta_of  # noqa: E402
-from baselines.estimator import DensityEstimator, EstimatorConfig  # noqa: E402
-from baselines.guidance import GuidanceConfig, guidance, kinematic_law, wrap_angle  # noqa: E402
-from baselines.lloyd import ClairvoyantLloydPolicy, best_cvt, lloyd_step  # noqa: E402
-from baselines.local_cells import local_partition, view_positions  # noqa: E402
-from baselines.policy import Policy  # noqa: E402
-from flowcov_env import FlowCoverageEnv  # noqa: E402
-from flowcov_env.currents import ConstantCurrent, ZeroCurrent  # noqa: E402
-from flowcov_env.density import DensityConfig, gaussian_kernels, mixture_density  # noqa: E402
-from flowcov_env.metric import MetricConfig  # noqa: E402
-from flowcov_env.partition import Grid  # noqa: E402
-from flowcov_env.vessel import CYBERSHIP2, rk4_substep  # noqa: E402
+from baselines.adaptive_coverage import AdaptiveCoveragePolicy, EstimatedCentroids
+from baselines.backstepping import AdaptiveBackstepping, BacksteppingConfig, lyapunov, theta_of
+from baselines.estimator import DensityEstimator, EstimatorConfig
+from baselines.guidance import GuidanceConfig, guidance, kinematic_law, wrap_angle
+from baselines.lloyd import ClairvoyantLloydPolicy, best_cvt, lloyd_step
+from baselines.local_cells import local_partition, view_positions
+from baselines.policy import Policy
+from flowcov_env import FlowCoverageEnv
+from flowcov_env.currents import ConstantCurrent, ZeroCurrent
+from flowcov_env.density import DensityConfig, gaussian_kernels, mixture_density
+from flowcov_env.metric import MetricConfig
+from flowcov_env.partition import Grid
+from flowcov_env.vessel import CYBERSHIP2, rk4_substep
 
 REGION = (0.0, 60.0, 0.0, 60.0)
 
@@ -38,7 +32,9 @@ def _basis() -> tuple[np.ndarray, np.ndarray]:
 
 def _lissajous(t: np.ndarray) -> np.ndarray:
     """A persistently exciting path covering Q (period 600 s)."""
-    return np.stack([30 + 27 * np.sin(2 * math.pi * t / 200.0), 30 + 27 * np.sin(2 * math.pi * t / 300.0 + 0.5)], axis=-1)
+    return np.stack(
+        [30 + 27 * np.sin(2 * math.pi * t / 200.0), 30 + 27 * np.sin(2 * math.pi * t / 300.0 + 0.5)], axis=-1
+    )
 
 
 def test_estimator_recovers_true_weights_on_exciting_path():
@@ -89,19 +85,23 @@ def test_kinematic_law_gives_beta_dot_equal_minus_k2_beta(seed):
     phi_error = rng.uniform(-0.05, 0.05)
     offset = target - p
     e, theta = np.hypot(*offset), math.atan2(offset[1], offset[0])
-    alpha_u, alpha_r = kinematic_law(np.array(e), np.array(theta), np.array(psi), np.array(v), w, np.array(phi_error),
-                                     k1, k2, k3)
+    alpha_u, alpha_r = kinematic_law(
+        np.array(e), np.array(theta), np.array(psi), np.array(v), w, np.array(phi_error), k1, k2, k3
+    )
     beta = float(wrap_angle(theta - psi))
     # (20) with u = α_u, r = α_r
-    beta_dot = (alpha_u * math.sin(beta) - v * math.cos(beta) + w[0] * math.sin(theta) - w[1] * math.cos(theta)) / e - alpha_r
+    beta_dot = (
+        alpha_u * math.sin(beta) - v * math.cos(beta) + w[0] * math.sin(theta) - w[1] * math.cos(theta)
+    ) / e - alpha_r
     assert beta_dot == pytest.approx(-k2 * beta, abs=1e-12)
     # and along the kinematics (2), by a central difference
     h = 1e-5
 
     def bearing_error(dt: float) -> float:
         c, s = math.cos(psi + alpha_r * dt), math.sin(psi + alpha_r * dt)
-        moved = p + dt * np.array([alpha_u * math.cos(psi) - v * math.sin(psi) + w[0],
-                                   alpha_u * math.sin(psi) + v * math.cos(psi) + w[1]])
+        moved = p + dt * np.array(
+            [alpha_u * math.cos(psi) - v * math.sin(psi) + w[0], alpha_u * math.sin(psi) + v * math.cos(psi) + w[1]]
+        )
         d = target - moved
         del c, s
         return math.atan2(d[1], d[0]) - (psi + alpha_r * dt)
@@ -111,12 +111,28 @@ def test_kinematic_law_gives_beta_dot_equal_minus_k2_beta(seed):
 
 
 def test_guidance_is_the_bare_law_when_unsaturated_and_finite_at_the_target():
-    config = GuidanceConfig(k1=0.05, k2=0.5, k3=0.0, speed_max=100.0, yaw_rate_max=100.0, arrival_radius=1.0,
-                            departure_radius=2.0, turn_slowdown=False)
-    p, target, psi, v, w = np.array([[10.0, 10.0]]), np.array([[40.0, 30.0]]), np.array([0.3]), np.array([0.05]), np.array([[0.1, -0.2]])
+    config = GuidanceConfig(
+        k1=0.05,
+        k2=0.5,
+        k3=0.0,
+        speed_max=100.0,
+        yaw_rate_max=100.0,
+        arrival_radius=1.0,
+        departure_radius=2.0,
+        turn_slowdown=False,
+    )
+    p, target, psi, v, w = (
+        np.array([[10.0, 10.0]]),
+        np.array([[40.0, 30.0]]),
+        np.array([0.3]),
+        np.array([0.05]),
+        np.array([[0.1, -0.2]]),
+    )
     out = guidance(config, p, psi, v, w, target, np.zeros(1))
     offset = target - p
-    expected = kinematic_law(np.hypot(*offset[0]), math.atan2(offset[0, 1], offset[0, 0]), psi, v, w, np.zeros(1), 0.05, 0.5, 0.0)
+    expected = kinematic_law(
+        np.hypot(*offset[0]), math.atan2(offset[0, 1], offset[0, 0]), psi, v, w, np.zeros(1), 0.05, 0.5, 0.0
+    )
     np.testing.assert_allclose(out.alpha[0], np.concatenate(expected), rtol=1e-12)
     at_target = guidance(config, target, psi, v, w, target, np.zeros(1))
     assert np.all(np.isfinite(at_target.alpha)) and at_target.mode[0] == 1
@@ -126,11 +142,27 @@ def test_backstepping_lyapunov_function_is_non_increasing_without_saturation():
     vessel = CYBERSHIP2
     coefficients = vessel.coefficients
     theta = theta_of(coefficients)
-    guide = GuidanceConfig(k1=0.02, k2=0.5, k3=0.0, speed_max=100.0, yaw_rate_max=100.0, arrival_radius=1.0,
-                           departure_radius=2.0, turn_slowdown=False)
-    config = BacksteppingConfig(k4=5.0, k5=3.0, gamma=(50.0, 50.0, 20.0, 2.0, 0.5, 1.0),
-                                theta_initial=tuple(0.6 * theta), theta_lower=(-1e9,) * 6, theta_upper=(1e9,) * 6,
-                                derivative_time_constant=0.0, alpha_dot_max=(1e9, 1e9), freeze_when_saturated=False)
+    guide = GuidanceConfig(
+        k1=0.02,
+        k2=0.5,
+        k3=0.0,
+        speed_max=100.0,
+        yaw_rate_max=100.0,
+        arrival_radius=1.0,
+        departure_radius=2.0,
+        turn_slowdown=False,
+    )
+    config = BacksteppingConfig(
+        k4=5.0,
+        k5=3.0,
+        gamma=(50.0, 50.0, 20.0, 2.0, 0.5, 1.0),
+        theta_initial=tuple(0.6 * theta),
+        theta_lower=(-1e9,) * 6,
+        theta_upper=(1e9,) * 6,
+        derivative_time_constant=0.0,
+        alpha_dot_max=(1e9, 1e9),
+        freeze_when_saturated=False,
+    )
     controller = AdaptiveBackstepping(config, 1, np.array([1e9, 1e9]))
     eta, nu = np.array([[0.0, 0.0, 0.4]]), np.array([[0.3, 0.0, 0.0]])
     target, w = np.array([[60.0, 40.0]]), np.array([0.05, -0.03])
@@ -141,8 +173,17 @@ def test_backstepping_lyapunov_function_is_non_increasing_without_saturation():
         alpha_dot = controller.filter_derivative(out.alpha, out.mode, dt)
         tau = controller.step(nu, out.alpha, alpha_dot, out.heading_error, out.cross_term, dt)
         if len(values) > 1:  # α̇ is a backward difference: V is meaningful from the second step on
-            values.append(float(lyapunov(out.heading_error, controller.z, theta - controller.theta_hat,
-                                         coefficients[[0, 2]][None], config)[0]))
+            values.append(
+                float(
+                    lyapunov(
+                        out.heading_error,
+                        controller.z,
+                        theta - controller.theta_hat,
+                        coefficients[[0, 2]][None],
+                        config,
+                    )[0]
+                )
+            )
         else:
             values.append(math.nan)
         eta, nu = rk4_substep(eta, nu, tau, coefficients, lambda q, t: np.broadcast_to(w, q.shape), 0.0, dt)
@@ -171,8 +212,17 @@ def test_best_cvt_on_the_paper_density_matches_the_model_reference():
     """MODEL §8: a = 1, Euclidean, Q in km: Lloyd's CVTs have H ≈ 75.7–76.8 (here on a coarse 32² grid)."""
     env = FlowCoverageEnv(scenario="still_water", region=(0.0, 10.0, 0.0, 10.0), grid_cells=32)
     env.reset(seed=0)
-    result = best_cvt(env.density_grid, env.grid, 8, env.config.metric, env.config.current, np.zeros(0), restarts=16,
-                      iterations=100, seed=0)
+    result = best_cvt(
+        env.density_grid,
+        env.grid,
+        8,
+        env.config.metric,
+        env.config.current,
+        np.zeros(0),
+        restarts=16,
+        iterations=100,
+        seed=0,
+    )
     assert 75.0 <= result.cost <= 77.0
 
 
@@ -180,9 +230,17 @@ def test_local_cell_with_the_true_current_is_the_env_cell():
     """With a constant current, a vessel's own view of its warped cell is the env's (same code, same inputs)."""
     env = FlowCoverageEnv(scenario="default", current=ConstantCurrent(velocity_xy=(0.3, -0.1)), grid_cells=32)
     observations, _ = env.reset(seed=4)
-    parts = env.observation_layout.unpack(np.stack([observations[a] for a in env.possible_agents]), env.observation_scales)
+    parts = env.observation_layout.unpack(
+        np.stack([observations[a] for a in env.possible_agents]), env.observation_scales
+    )
     positions = view_positions(parts["position"], parts["neighbours"])
-    view = local_partition(positions, parts["current"], env.config.metric, env.grid, np.broadcast_to(env.density_grid, (8, env.grid.n_cells)))
+    view = local_partition(
+        positions,
+        parts["current"],
+        env.config.metric,
+        env.grid,
+        np.broadcast_to(env.density_grid, (8, env.grid.n_cells)),
+    )
     stats = env.partition_statistics()
     for i in range(8):
         assert np.mean(view.own_mask[i] == (stats.labels == i)) > 0.995
@@ -192,7 +250,8 @@ def test_local_cell_with_the_true_current_is_the_env_cell():
 @pytest.mark.parametrize("kind", ["warped", "euclidean"])
 def test_local_views_from_the_kernel_equal_the_numpy_reference(kind):
     """Every vessel's view (its own measured current, its own estimate) through the kernel, against
-    travel_cost + cell_statistics with the current frozen at the measured values."""
+    travel_cost + cell_statistics with the current frozen at the measured values.
+    """
     from flowcov_env.currents import FrozenUniformCurrent
     from flowcov_env.metric import travel_cost
     from flowcov_env.partition import cell_statistics
@@ -209,8 +268,13 @@ def test_local_views_from_the_kernel_equal_the_numpy_reference(kind):
     metric = MetricConfig(kind=kind, speed=1.0, fixed_point_iterations=3)
     view = local_partition(positions, measured, metric, grid, density)
     frozen = MetricConfig(kind=kind, speed=1.0, fixed_point_iterations=0)
-    reference = cell_statistics(travel_cost(positions, grid.points, frozen, FrozenUniformCurrent(), measured, 0.0),
-                                density, grid.points, grid.cell_area, positions)
+    reference = cell_statistics(
+        travel_cost(positions, grid.points, frozen, FrozenUniformCurrent(), measured, 0.0),
+        density,
+        grid.points,
+        grid.cell_area,
+        positions,
+    )
     np.testing.assert_array_equal(view.stats.labels, reference.labels)
     np.testing.assert_allclose(view.stats.masses, reference.masses, rtol=1e-10)
     np.testing.assert_allclose(view.stats.centroids, reference.centroids, rtol=1e-10, atol=1e-9)

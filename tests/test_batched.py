@@ -19,7 +19,9 @@ def _single_runs(scenario, seed, copies, actions, **kwargs):
         obs, _ = env.reset(seed=seed + k)
         trace = [np.stack(list(obs.values()))]
         for step_actions in actions:
-            obs, rewards, _, truncations, infos = env.step({a: step_actions[k, i] for i, a in enumerate(env.possible_agents)})
+            obs, rewards, _, truncations, infos = env.step(
+                {a: step_actions[k, i] for i, a in enumerate(env.possible_agents)}
+            )
             record = {
                 "obs": np.stack(list(obs.values())),
                 "rewards": np.array(list(rewards.values())),
@@ -85,7 +87,7 @@ def test_parallel_and_serial_kernels_agree(scenario):
         env = BatchedFlowCoverageEnv(20, scenario=scenario, grid_cells=24, parallel=parallel)
         env.reset(seed=0)
         results.append([env.step(a)[:2] for a in actions])
-    for (obs_a, rew_a), (obs_b, rew_b) in zip(*results):
+    for (obs_a, rew_a), (obs_b, rew_b) in zip(*results, strict=True):
         np.testing.assert_array_equal(obs_a, obs_b)
         np.testing.assert_array_equal(rew_a, rew_b)
 

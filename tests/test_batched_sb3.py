@@ -32,7 +32,7 @@ def test_rows_infos_and_seeds_are_the_single_envs(action_mode):
         obs, rewards, dones, infos = batched.step(actions)
         for k, single in enumerate(singles):
             rows = slice(k * n, (k + 1) * n)
-            o, r, _, truncated, info = single.step(dict(zip(single.possible_agents, actions[rows])))
+            o, r, _, truncated, info = single.step(dict(zip(single.possible_agents, actions[rows], strict=True)))
             ended = all(truncated.values())
             np.testing.assert_array_equal(np.array(list(r.values()), dtype=np.float32), rewards[rows])
             assert dones[rows].tolist() == [ended] * n
@@ -74,7 +74,7 @@ def test_a_snapshot_continues_the_simulation_bit_for_bit():
     later = [venv.step(a) for a in actions[3:]]
     other = FlowCoverageVecEnv(2, scenario="gauss_markov", **KWARGS)
     other.set_state(snapshot)
-    for a, expected in zip(actions[3:], later):
+    for a, expected in zip(actions[3:], later, strict=True):
         got = other.step(a)
-        for x, y in zip(got[:3], expected[:3]):
+        for x, y in zip(got[:3], expected[:3], strict=True):
             np.testing.assert_array_equal(x, y)

@@ -100,7 +100,9 @@ def test_centroid_extra_and_reward_modes():
     team = -infos["asv_0"]["coverage_cost"] / env.cost_reference
     assert np.mean(list(rewards.values())) == pytest.approx(team, rel=1e-9)
 
-    improvement = parallel_env(grid_cells=16, reward="improvement", current={"kind": "zero"}, metric={"kind": "euclidean"})
+    improvement = parallel_env(
+        grid_cells=16, reward="improvement", current={"kind": "zero"}, metric={"kind": "euclidean"}
+    )
     _, infos0 = improvement.reset(seed=3)
     _, rewards, _, _, infos1 = improvement.step({a: np.full(2, 0.5) for a in improvement.agents})
     expected = (infos0["asv_0"]["coverage_cost"] - infos1["asv_0"]["coverage_cost"]) / improvement.cost_reference
@@ -108,7 +110,9 @@ def test_centroid_extra_and_reward_modes():
 
 
 def test_team_reward_is_minus_normalised_cost_and_boundary_penalty():
-    env = parallel_env(grid_cells=16, current={"kind": "constant", "velocity_xy": (0.8, 0.0)}, metric={"kind": "euclidean"})
+    env = parallel_env(
+        grid_cells=16, current={"kind": "constant", "velocity_xy": (0.8, 0.0)}, metric={"kind": "euclidean"}
+    )
     env.reset(seed=4)
     for _ in range(150):  # the current carries drifting vessels out of Q
         _, rewards, _, _, infos = env.step({a: np.zeros(2) for a in env.agents})
@@ -140,8 +144,13 @@ def test_public_analysis_api():
 @pytest.mark.parametrize("scenario", SCENARIO_NAMES)
 def test_seeded_episode_replays_bit_for_bit(scenario):
     def run():
-        env = parallel_env(scenario=scenario, grid_cells=24, max_cycles=40, parameter_spread=0.1,
-                           density={"random_weights": True, "centre_jitter": 0.2})
+        env = parallel_env(
+            scenario=scenario,
+            grid_cells=24,
+            max_cycles=40,
+            parameter_spread=0.1,
+            density={"random_weights": True, "centre_jitter": 0.2},
+        )
         obs, _ = env.reset(seed=11)
         rng = np.random.default_rng(0)
         trace = [np.concatenate(list(obs.values()))]

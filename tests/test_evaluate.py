@@ -3,18 +3,21 @@
 from __future__ import annotations
 
 import csv
-import sys
-from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-if str(ROOT) not in sys.path:  # plain `pytest` does not put the repo root on sys.path
-    sys.path.insert(0, str(ROOT))
+from baselines.evaluate import TABLE_COLUMNS, main
+from baselines.stress import stress_episode
 
-from baselines.evaluate import TABLE_COLUMNS, main  # noqa: E402
-from baselines.stress import stress_episode  # noqa: E402
-
-FIGURES = ("fig2_partitions.png", "fig4_estimated_density.png", "fig5_cell_mass_error.png", "fig6_trajectories.png",
-           "fig7_e_beta.png", "fig8_inputs.png", "theta_hat.png", "cost_ratio.png", "episode.gif")
+FIGURES = (
+    "fig2_partitions.png",
+    "fig4_estimated_density.png",
+    "fig5_cell_mass_error.png",
+    "fig6_trajectories.png",
+    "fig7_e_beta.png",
+    "fig8_inputs.png",
+    "theta_hat.png",
+    "cost_ratio.png",
+    "episode.gif",
+)
 POLICIES = ["adaptive", "adaptive_descent", "lloyd_estimate", "lloyd_clairvoyant", "drift", "random"]
 
 

@@ -43,7 +43,9 @@ def _positions(rng, region, batch, n, spread=0.3):
 
 def _assert_stats_close(fast, reference):
     np.testing.assert_array_equal(fast.labels, reference.labels)
-    np.testing.assert_allclose(fast.cell_costs, reference.cell_costs, rtol=COST_RTOL, atol=1e-12 * reference.cell_costs.max())
+    np.testing.assert_allclose(
+        fast.cell_costs, reference.cell_costs, rtol=COST_RTOL, atol=1e-12 * reference.cell_costs.max()
+    )
     np.testing.assert_allclose(fast.masses, reference.masses, rtol=1e-12, atol=1e-15)
     np.testing.assert_allclose(fast.centroids, reference.centroids, rtol=1e-12, atol=1e-9)
     np.testing.assert_allclose(fast.unreachable_mass, reference.unreachable_mass, rtol=1e-12, atol=1e-15)
@@ -72,10 +74,16 @@ def test_warped_partition_matches_the_reference(name, iterations):
     density = rng.uniform(0.1, 1.0, size=(4, grid.n_cells))
     state = np.zeros((4, 0))
     for t in (0.0, 3.3, 250.0):
-        fast = partition_statistics(grid, positions, density, metric, current, state, t,
-                                    speed_bound=current.max_speed(500.0))
-        reference = cell_statistics(travel_cost(positions, grid.points, metric, current, state, t), density,
-                                    grid.points, grid.cell_area, positions)
+        fast = partition_statistics(
+            grid, positions, density, metric, current, state, t, speed_bound=current.max_speed(500.0)
+        )
+        reference = cell_statistics(
+            travel_cost(positions, grid.points, metric, current, state, t),
+            density,
+            grid.points,
+            grid.cell_area,
+            positions,
+        )
         _assert_stats_close(fast, reference)
 
 
@@ -87,8 +95,13 @@ def test_euclidean_partition_matches_the_reference():
     density = rng.uniform(0.0, 1.0, size=(5, grid.n_cells))
     metric = MetricConfig("euclidean")
     fast = partition_statistics(grid, positions, density, metric, ZeroCurrent(), np.zeros((5, 0)), 0.0)
-    reference = cell_statistics(travel_cost(positions, grid.points, metric, ZeroCurrent(), np.zeros((5, 0)), 0.0),
-                                density, grid.points, grid.cell_area, positions)
+    reference = cell_statistics(
+        travel_cost(positions, grid.points, metric, ZeroCurrent(), np.zeros((5, 0)), 0.0),
+        density,
+        grid.points,
+        grid.cell_area,
+        positions,
+    )
     _assert_stats_close(fast, reference)
 
 
@@ -103,8 +116,13 @@ def test_per_copy_clocks_and_a_stochastic_current():
     t = np.array([0.0, 10.0, 99.0])
     fast = FastPartition(grid, 8, metric, current, current.max_speed(1.0))(positions, density, state, t)
     for b in range(3):
-        reference = cell_statistics(travel_cost(positions[b], grid.points, metric, current, state[b], t[b]), density[b],
-                                    grid.points, grid.cell_area, positions[b])
+        reference = cell_statistics(
+            travel_cost(positions[b], grid.points, metric, current, state[b], t[b]),
+            density[b],
+            grid.points,
+            grid.cell_area,
+            positions[b],
+        )
         _assert_stats_close(core.unbatched(fast, b), reference)
 
 
@@ -115,8 +133,13 @@ def test_a_current_faster_than_the_vessel_falls_back_to_the_reference():
     positions = np.array([[[8.0, 5.0], [2.0, 2.0]]])
     density = np.ones((1, grid.n_cells))
     fast = partition_statistics(grid, positions, density, metric, current, np.zeros((1, 0)), 0.0)
-    reference = cell_statistics(travel_cost(positions, grid.points, metric, current, np.zeros((1, 0)), 0.0), density,
-                                grid.points, grid.cell_area, positions)
+    reference = cell_statistics(
+        travel_cost(positions, grid.points, metric, current, np.zeros((1, 0)), 0.0),
+        density,
+        grid.points,
+        grid.cell_area,
+        positions,
+    )
     assert np.any(fast.labels == -1)
     _assert_stats_close(fast, reference)
 
@@ -167,7 +190,7 @@ def test_integrator_kernel_equals_the_numpy_rk4(mode):
     t = np.array([0.0, 17.0, 301.5])
     a = core.integrate(fast, eta, nu, coefficients, action, np.zeros((3, 0)), t)
     b = core.integrate(slow, eta, nu, coefficients, action, np.zeros((3, 0)), t)
-    for x, y in zip(a, b):
+    for x, y in zip(a, b, strict=True):
         np.testing.assert_allclose(x, y, rtol=1e-13, atol=1e-13)
 
 

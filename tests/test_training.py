@@ -29,9 +29,26 @@ ROLLOUT = 8 * 8  # n_steps × 8 vessel rows
 
 
 def _train(tmp_path: Path, *extra: str, timesteps: int = 4 * ROLLOUT, seed: int = 3) -> Path:
-    return train.main(["--algo", "ppo", "--scenario", "still_water", "--seed", str(seed), "--timesteps", str(timesteps),
-                       "--log-folder", str(tmp_path), "--env-kwargs", *TINY_ENV, "--hyperparams", *TINY_PARAMS,
-                       "--no-progress-bar", *extra])
+    return train.main(
+        [
+            "--algo",
+            "ppo",
+            "--scenario",
+            "still_water",
+            "--seed",
+            str(seed),
+            "--timesteps",
+            str(timesteps),
+            "--log-folder",
+            str(tmp_path),
+            "--env-kwargs",
+            *TINY_ENV,
+            "--hyperparams",
+            *TINY_PARAMS,
+            "--no-progress-bar",
+            *extra,
+        ]
+    )
 
 
 def _weights(run_dir: Path, name: str = "model.zip") -> dict[str, torch.Tensor]:
@@ -71,11 +88,41 @@ def test_smoke_train_resume_compare(tmp_path: Path) -> None:
     with pytest.raises(ValueError, match="action_mode"):
         policy.check_env(parallel_env(scenario="still_water", grid_cells=16))
 
-    out = compare.main([str(run_dir), "--scenario", "still_water", "--seeds", "0", "1", "--env-kwargs", "grid_cells=16",
-                        "max_cycles=20", "--baselines", "drift", "random", "--out", str(tmp_path / "cmp"),
-                        "--gif-every", "2", "--reference-samples", "2", "--restarts", "2", "--iterations", "10",
-                        "--no-progress"])
-    for name in ("results.md", "results.csv", "cost_ratio.png", "learning_curves.png", "still_water_1.gif", "compare.yml"):
+    out = compare.main(
+        [
+            str(run_dir),
+            "--scenario",
+            "still_water",
+            "--seeds",
+            "0",
+            "1",
+            "--env-kwargs",
+            "grid_cells=16",
+            "max_cycles=20",
+            "--baselines",
+            "drift",
+            "random",
+            "--out",
+            str(tmp_path / "cmp"),
+            "--gif-every",
+            "2",
+            "--reference-samples",
+            "2",
+            "--restarts",
+            "2",
+            "--iterations",
+            "10",
+            "--no-progress",
+        ]
+    )
+    for name in (
+        "results.md",
+        "results.csv",
+        "cost_ratio.png",
+        "learning_curves.png",
+        "still_water_1.gif",
+        "compare.yml",
+    ):
         assert (out / name).exists(), name
     table = (out / "results.md").read_text()
     for row in ("| drift |", "| random |", "| ppo still_water_1 |"):
@@ -146,11 +193,16 @@ class _TruncationProbe(BaseCallback):
 
     def _on_step(self) -> bool:
         infos, dones = self.locals["infos"], self.locals["dones"]
-        rows = [i for i, (info, done) in enumerate(zip(infos, dones)) if done and info.get("TimeLimit.truncated")]
+        rows = [
+            i
+            for i, (info, done) in enumerate(zip(infos, dones, strict=True))
+            if done and info.get("TimeLimit.truncated")
+        ]
         if rows:
             terminal = np.stack([infos[i]["terminal_observation"] for i in rows])
-            self.pending.append((self.model.rollout_buffer.pos, np.array(rows), self.locals["rewards"][rows].copy(),
-                                 terminal))
+            self.pending.append(
+                (self.model.rollout_buffer.pos, np.array(rows), self.locals["rewards"][rows].copy(), terminal)
+            )
         return True
 
     def _on_rollout_end(self) -> None:
@@ -165,10 +217,17 @@ class _TruncationProbe(BaseCallback):
 
 def test_truncation_is_bootstrapped_in_the_train_pipeline(tmp_path: Path) -> None:
     probe = _TruncationProbe()
-    train.train("ppo", "still_water", seed=0, timesteps=4 * ROLLOUT,
-                env_kwargs={"grid_cells": 16, "max_cycles": 20, "waypoint": {"hold": 5}},
-                hyperparams={"n_steps": 8, "batch_size": 32, "n_epochs": 1, "n_envs": 1}, log_folder=tmp_path,
-                progress_bar=False, callbacks=[probe])
+    train.train(
+        "ppo",
+        "still_water",
+        seed=0,
+        timesteps=4 * ROLLOUT,
+        env_kwargs={"grid_cells": 16, "max_cycles": 20, "waypoint": {"hold": 5}},
+        hyperparams={"n_steps": 8, "batch_size": 32, "n_epochs": 1, "n_envs": 1},
+        log_folder=tmp_path,
+        progress_bar=False,
+        callbacks=[probe],
+    )
     assert probe.checked >= 8 * 6  # 8 steps per rollout, 4 per episode: 2 truncations × 8 vessels each rollout
 
 
@@ -179,7 +238,9 @@ def test_vec_env_rows_and_truncation_info() -> None:
         venv.reset()
         for _ in range(3):
             _, _, dones, infos = venv.step(np.zeros((16, 2), dtype=np.float32))
-        assert dones.all() and all(i["TimeLimit.truncated"] and "terminal_observation" in i and "episode" in i for i in infos)
+        assert dones.all() and all(
+            i["TimeLimit.truncated"] and "terminal_observation" in i and "episode" in i for i in infos
+        )
         assert all(0 < i["normalized_cost"] < 10 for i in infos)
     finally:
         venv.close()
@@ -192,7 +253,11 @@ def test_configuration_is_plain_data_and_safe() -> None:
     assert data["current"]["kind"] == "rotary_tidal"
     rebuilt = resolve_scenario("default", {k: v for k, v in data.items() if k != "name"})
     assert rebuilt == config
-    assert train.parse_key_values(["a=1", "b={c: [1, 2]}", "d=velocity"]) == {"a": 1, "b": {"c": [1, 2]}, "d": "velocity"}
+    assert train.parse_key_values(["a=1", "b={c: [1, 2]}", "d=velocity"]) == {
+        "a": 1,
+        "b": {"c": [1, 2]},
+        "d": "velocity",
+    }
     kwargs = train.resolve_policy_kwargs({"activation_fn": "relu", "net_arch": {"pi": [8], "vf": [8]}})
     assert kwargs["activation_fn"] is torch.nn.ReLU
     with pytest.raises(ValueError, match="activation_fn"):

@@ -67,7 +67,9 @@ def _run_group(run_dir: Path) -> str:
 
 
 # ---------------------------------------------------------------------------------------- outputs
-def plot_cost_ratio(records: Sequence[Any], refs: Any, groups: dict[str, str], path: str | Path, title: str = "") -> None:
+def plot_cost_ratio(
+    records: Sequence[Any], refs: Any, groups: dict[str, str], path: str | Path, title: str = ""
+) -> None:
     """H(t)/H_CVT(t), mean over seeds (band ± std), one line per policy; a group of several runs drawn thick."""
     import matplotlib
 
@@ -94,7 +96,9 @@ def plot_cost_ratio(records: Sequence[Any], refs: Any, groups: dict[str, str], p
         if name in groups and groups[name] in multi:
             ax.plot(t, mean, lw=0.8, ls="--", alpha=0.6, label=name)
             continue
-        line, = ax.plot(t, mean, lw=2.4 if name in multi else 1.5, label=f"{name} (all runs)" if name in multi else name)
+        (line,) = ax.plot(
+            t, mean, lw=2.4 if name in multi else 1.5, label=f"{name} (all runs)" if name in multi else name
+        )
         ax.fill_between(t, mean - std, mean + std, alpha=0.12, color=line.get_color())
     ax.axhline(1.0, color="k", lw=0.8)
     ax.axhline(1.05, color="k", lw=0.6, ls=":")
@@ -112,7 +116,8 @@ def plot_cost_ratio(records: Sequence[Any], refs: Any, groups: dict[str, str], p
 def load_learning_curve(run_dir: str | Path) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
     """(agent-steps, mean reward per step, config): at each evaluation of a ``training.train`` run
     (``evaluations.npz``, the deterministic policy on the evaluation seeds), or over each rollout of a
-    ``training.torch_ppo`` run (``progress.csv``, the exploring policy)."""
+    ``training.torch_ppo`` run (``progress.csv``, the exploring policy).
+    """
     run_dir = Path(run_dir)
     with open(run_dir / "config.yml", encoding="utf-8") as stream:
         config = yaml.safe_load(stream)
@@ -121,8 +126,11 @@ def load_learning_curve(run_dir: str | Path) -> tuple[np.ndarray, np.ndarray, di
 
         with open(run_dir / "progress.csv", newline="") as stream:
             rows = list(csv.DictReader(stream))
-        return (np.array([float(r["agent_steps"]) for r in rows]), np.array([float(r["mean_reward"]) for r in rows]),
-                config)
+        return (
+            np.array([float(r["agent_steps"]) for r in rows]),
+            np.array([float(r["mean_reward"]) for r in rows]),
+            config,
+        )
     data = np.load(run_dir / "evaluations.npz")
     lengths = np.maximum(data["ep_lengths"].mean(axis=1), 1)
     return data["timesteps"], data["results"].mean(axis=1) / lengths, config
@@ -164,8 +172,9 @@ def plot_learning_curves(run_dirs: Sequence[str | Path], path: str | Path) -> No
     plt.close(fig)
 
 
-def write_gif(policy: Any, scenario: str, seed: int, overrides: dict[str, Any], path: str | Path,
-              every: int = 4, fps: int = 10) -> None:
+def write_gif(
+    policy: Any, scenario: str, seed: int, overrides: dict[str, Any], path: str | Path, every: int = 4, fps: int = 10
+) -> None:
     """An animation of a learned policy on one seed (``render_mode="rgb_array"``), a frame every ``every`` decisions."""
     import imageio.v2 as imageio
 
@@ -192,18 +201,40 @@ DEFAULT_BASELINES = ("adaptive", "lloyd_estimate", "lloyd_clairvoyant", "drift",
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="python -m training.compare", description=__doc__.split("\n\n")[0],
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        prog="python -m training.compare",
+        description=__doc__.split("\n\n")[0],
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     parser.add_argument("runs", nargs="*", metavar="RUN_DIR", help="run folders written by training.train")
     parser.add_argument("--scenario", default=None, help="evaluation scenario (default: the first run's)")
-    parser.add_argument("--seeds", nargs="+", type=int, default=list(range(100, 108)),
-                        help="evaluation seeds (default 100–107: no training run resets to them)")
-    parser.add_argument("--env-kwargs", nargs="*", default=[], metavar="KEY=VALUE",
-                        help="scenario overrides for every policy (values by yaml.safe_load)")
-    parser.add_argument("--baselines", nargs="*", default=list(DEFAULT_BASELINES),
-                        help="baseline names of baselines.episodes.POLICY_FACTORIES (none: --baselines)")
-    parser.add_argument("--model", nargs="+", choices=("final", "best"), default=["final"],
-                        help="model.zip (final) and/or best_model.zip (the EvalCallback's pick on the eval seeds)")
+    parser.add_argument(
+        "--seeds",
+        nargs="+",
+        type=int,
+        default=list(range(100, 108)),
+        help="evaluation seeds (default 100–107: no training run resets to them)",
+    )
+    parser.add_argument(
+        "--env-kwargs",
+        nargs="*",
+        default=[],
+        metavar="KEY=VALUE",
+        help="scenario overrides for every policy (values by yaml.safe_load)",
+    )
+    parser.add_argument(
+        "--baselines",
+        nargs="*",
+        default=list(DEFAULT_BASELINES),
+        help="baseline names of baselines.episodes.POLICY_FACTORIES (none: --baselines)",
+    )
+    parser.add_argument(
+        "--model",
+        nargs="+",
+        choices=("final", "best"),
+        default=["final"],
+        help="model.zip (final) and/or best_model.zip (the EvalCallback's pick on the eval seeds)",
+    )
     parser.add_argument("--out", default=None, help="output folder")
     parser.add_argument("--reference-samples", type=int, default=5, help="times at which H_CVT(t) is computed")
     parser.add_argument("--restarts", type=int, default=16, help="random Lloyd restarts per reference")
@@ -233,8 +264,11 @@ def main(argv: Sequence[str] | None = None) -> Path:
     out = Path(args.out) if args.out else runs[0].parent.parent / "compare" / scenario
     out.mkdir(parents=True, exist_ok=True)
     with open(out / "compare.yml", "w", encoding="utf-8") as stream:
-        yaml.safe_dump({**vars(args), "scenario": scenario, "overrides": overrides, "runs": [str(r) for r in runs]},
-                       stream, sort_keys=False)
+        yaml.safe_dump(
+            {**vars(args), "scenario": scenario, "overrides": overrides, "runs": [str(r) for r in runs]},
+            stream,
+            sort_keys=False,
+        )
     contenders, learned = [], []
     for which in args.model:
         suffix = "" if which == "final" else f" ({which})"
@@ -242,18 +276,41 @@ def main(argv: Sequence[str] | None = None) -> Path:
             policy = load_policy(run, which)
             policy.name += suffix
             learned.append(policy)
-            contenders.append(Contender(policy.name, as_factory(policy, policy.name), policy.env_overrides,
-                                        _run_group(run) + suffix))
-    notes = "Each learned policy runs with its training interface (" + "; ".join(
-        f"{p.name}: `{p.env_overrides}`" for p in learned) + ")."
-    evaluation = evaluate(scenario, list(args.seeds), out, list(args.baselines), overrides, args.workers,
-                          args.reference_samples, args.restarts, args.iterations, frame_every=0, animation=False,
-                          progress=args.progress, contenders=contenders, cache=Path(args.cache) if args.cache else None,
-                          title="Learned policies beside the baselines", notes=notes)
+            contenders.append(
+                Contender(policy.name, as_factory(policy, policy.name), policy.env_overrides, _run_group(run) + suffix)
+            )
+    notes = (
+        "Each learned policy runs with its training interface ("
+        + "; ".join(f"{p.name}: `{p.env_overrides}`" for p in learned)
+        + ")."
+    )
+    evaluation = evaluate(
+        scenario,
+        list(args.seeds),
+        out,
+        list(args.baselines),
+        overrides,
+        args.workers,
+        args.reference_samples,
+        args.restarts,
+        args.iterations,
+        frame_every=0,
+        animation=False,
+        progress=args.progress,
+        contenders=contenders,
+        cache=Path(args.cache) if args.cache else None,
+        title="Learned policies beside the baselines",
+        notes=notes,
+    )
     records, references = evaluation.records, evaluation.references
     groups = {c.name: c.group for c in contenders}
-    plot_cost_ratio(records, references, groups, out / "cost_ratio.png",
-                    title=f"{scenario}: H(t)/H_CVT(t), mean ± std over seeds {list(args.seeds)}")
+    plot_cost_ratio(
+        records,
+        references,
+        groups,
+        out / "cost_ratio.png",
+        title=f"{scenario}: H(t)/H_CVT(t), mean ± std over seeds {list(args.seeds)}",
+    )
     plot_learning_curves(runs, out / "learning_curves.png")
     if args.gif and learned:
         write_gif(learned[0], scenario, args.seeds[0], overrides, out / f"{runs[0].name}.gif", every=args.gif_every)

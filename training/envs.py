@@ -22,8 +22,8 @@ from typing import Any
 from stable_baselines3.common.vec_env import VecEnv, VecMonitor
 
 from flowcov_env import ScenarioConfig, make_scenario
-from flowcov_env.scenarios import CURRENT_KINDS
 from flowcov_env.sb3_vec_env import FlowCoverageVecEnv
+from flowcov_env.scenarios import CURRENT_KINDS
 
 __all__ = ["make_vec_env", "resolve_scenario", "scenario_to_data"]
 
@@ -33,8 +33,14 @@ def resolve_scenario(scenario: str, env_kwargs: dict[str, Any] | None = None) ->
     return make_scenario(scenario, **dict(env_kwargs or {}))
 
 
-def make_vec_env(scenario: str, env_kwargs: dict[str, Any] | None = None, n_envs: int = 1, seed: int | None = None,
-                 monitor: bool = True, parallel: bool = False) -> VecEnv:
+def make_vec_env(
+    scenario: str,
+    env_kwargs: dict[str, Any] | None = None,
+    n_envs: int = 1,
+    seed: int | None = None,
+    monitor: bool = True,
+    parallel: bool = False,
+) -> VecEnv:
     """``n_envs`` copies of the scenario as one SB3 VecEnv (one row per vessel per copy).
 
     Args:

@@ -28,8 +28,17 @@ from flowcov_env import parallel_env
 __all__ = ["SB3Policy", "INTERFACE_KEYS"]
 
 #: ScenarioConfig keys that change what an action or an observation means; a policy must be run with its own.
-INTERFACE_KEYS = ("action_mode", "waypoint", "control_period", "speed_setpoint_max", "yaw_rate_setpoint_max",
-                  "tracking_gain", "observation_extras", "n_vessels", "region")
+INTERFACE_KEYS = (
+    "action_mode",
+    "waypoint",
+    "control_period",
+    "speed_setpoint_max",
+    "yaw_rate_setpoint_max",
+    "tracking_gain",
+    "observation_extras",
+    "n_vessels",
+    "region",
+)
 
 _INFORMATION = "own state, current and density measured at the vessel, neighbours' positions (the env observation)"
 
@@ -54,8 +63,14 @@ class SB3Policy:
         deterministic: use the mean action (default) instead of sampling.
     """
 
-    def __init__(self, model: BaseAlgorithm, name: str = "ppo", env_config: dict[str, Any] | None = None,
-                 obs_normalizer: Any = None, deterministic: bool = True) -> None:
+    def __init__(
+        self,
+        model: BaseAlgorithm,
+        name: str = "ppo",
+        env_config: dict[str, Any] | None = None,
+        obs_normalizer: Any = None,
+        deterministic: bool = True,
+    ) -> None:
         self.model = model
         self.name = name
         self.env_config = dict(env_config or {})
@@ -69,13 +84,16 @@ class SB3Policy:
         self.run_dir: Path | None = None
 
     @classmethod
-    def load(cls, run_dir: str | Path, which: str = "final", name: str | None = None, deterministic: bool = True) -> SB3Policy:
+    def load(
+        cls, run_dir: str | Path, which: str = "final", name: str | None = None, deterministic: bool = True
+    ) -> SB3Policy:
         """The policy of a run folder written by ``training.train``.
 
         Args:
             run_dir: ``logs/<algo>/<scenario>_<n>``.
             which: ``"final"`` (``model.zip``) or ``"best"`` (``best_model.zip``, the EvalCallback's pick).
             name: the label (default ``"<algo> <folder name>"``).
+            deterministic: act with the mean action (default) or sample.
 
         Raises:
             FileNotFoundError: the run folder lacks ``config.yml`` or the requested model.
@@ -96,7 +114,9 @@ class SB3Policy:
         if (run_dir / "vecnormalize.pkl").exists():
             with open(run_dir / "vecnormalize.pkl", "rb") as stream:
                 normalizer = pickle.load(stream)
-        policy = cls(model, name or f"{config['algo']} {run_dir.name}", config.get("env_config"), normalizer, deterministic)
+        policy = cls(
+            model, name or f"{config['algo']} {run_dir.name}", config.get("env_config"), normalizer, deterministic
+        )
         policy.run_dir = run_dir
         return policy
 
@@ -117,9 +137,11 @@ class SB3Policy:
         config = env.unwrapped.config if hasattr(env, "unwrapped") else env.config
         for key in INTERFACE_KEYS:
             if key in self.env_config and scenario_to_data(getattr(config, key)) != self.env_config[key]:
-                raise ValueError(f"{self.name}: trained with {key}={self.env_config[key]!r}, the env has "
-                                 f"{key}={scenario_to_data(getattr(config, key))!r}; build the env with "
-                                 f"SB3Policy.make_env(...)")
+                raise ValueError(
+                    f"{self.name}: trained with {key}={self.env_config[key]!r}, the env has "
+                    f"{key}={scenario_to_data(getattr(config, key))!r}; build the env with "
+                    f"SB3Policy.make_env(...)"
+                )
         expected = self.model.observation_space.shape
         actual_shape = env.observation_space(env.possible_agents[0]).shape
         if tuple(actual_shape) != tuple(expected):

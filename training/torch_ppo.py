@@ -67,8 +67,9 @@ class Arguments:
     log_std_init: float = -0.5
     threads: int = 1
     out: str = "runs/torch_ppo"
-    env_kwargs: dict[str, Any] = dataclasses.field(default_factory=lambda: {
-        "action_mode": "waypoint", "grid_cells": 32, "boundary_penalty_shape": "saturating"})
+    env_kwargs: dict[str, Any] = dataclasses.field(
+        default_factory=lambda: {"action_mode": "waypoint", "grid_cells": 32, "boundary_penalty_shape": "saturating"}
+    )
 
 
 def _mlp(inputs: int, hidden: int, outputs: int, gain: float) -> nn.Sequential:
@@ -78,8 +79,13 @@ def _mlp(inputs: int, hidden: int, outputs: int, gain: float) -> nn.Sequential:
         nn.init.zeros_(linear.bias)
         return linear
 
-    return nn.Sequential(layer(inputs, hidden, math.sqrt(2)), nn.Tanh(), layer(hidden, hidden, math.sqrt(2)), nn.Tanh(),
-                         layer(hidden, outputs, gain))
+    return nn.Sequential(
+        layer(inputs, hidden, math.sqrt(2)),
+        nn.Tanh(),
+        layer(hidden, hidden, math.sqrt(2)),
+        nn.Tanh(),
+        layer(hidden, outputs, gain),
+    )
 
 
 class ActorCritic(nn.Module):
@@ -126,8 +132,12 @@ def train(args: Arguments) -> Path:
     from training.envs import scenario_to_data
 
     with open(run_dir / "config.yml", "w", encoding="utf-8") as stream:
-        yaml.safe_dump({"algo": "torch_ppo", "arguments": dataclasses.asdict(args),
-                        "env_config": scenario_to_data(env.config)}, stream, sort_keys=False, allow_unicode=True)
+        yaml.safe_dump(
+            {"algo": "torch_ppo", "arguments": dataclasses.asdict(args), "env_config": scenario_to_data(env.config)},
+            stream,
+            sort_keys=False,
+            allow_unicode=True,
+        )
 
     T, rows = args.num_steps, B * n
     obs_buf = torch.zeros((T, rows, obs_size))
@@ -194,8 +204,13 @@ def train(args: Arguments) -> Path:
                 last = delta + args.gamma * args.gae_lambda * alive * last
                 advantages[t] = last
             returns = advantages + value_buf
-        flat = {"obs": obs_buf.reshape(-1, obs_size), "actions": actions_buf.reshape(-1, 2),
-                "logprob": logprob_buf.reshape(-1), "advantages": advantages.reshape(-1), "returns": returns.reshape(-1)}
+        flat = {
+            "obs": obs_buf.reshape(-1, obs_size),
+            "actions": actions_buf.reshape(-1, 2),
+            "logprob": logprob_buf.reshape(-1),
+            "advantages": advantages.reshape(-1),
+            "returns": returns.reshape(-1),
+        }
         if use_state:
             flat["state"] = state_buf.reshape(-1, state_size)
         size = T * rows
@@ -203,14 +218,15 @@ def train(args: Arguments) -> Path:
         for _ in range(args.update_epochs):
             order = torch.randperm(size)
             for start in range(0, size, minibatch):
-                index = order[start:start + minibatch]
+                index = order[start : start + minibatch]
                 dist = agent.distribution(flat["obs"][index])
                 logprob = dist.log_prob(flat["actions"][index]).sum(-1)
                 ratio = (logprob - flat["logprob"][index]).exp()
                 advantage = flat["advantages"][index]
                 advantage = (advantage - advantage.mean()) / (advantage.std() + 1e-8)
-                policy_loss = torch.max(-advantage * ratio,
-                                        -advantage * ratio.clamp(1 - args.clip_coef, 1 + args.clip_coef)).mean()
+                policy_loss = torch.max(
+                    -advantage * ratio, -advantage * ratio.clamp(1 - args.clip_coef, 1 + args.clip_coef)
+                ).mean()
                 value = agent.value(flat["obs"][index], flat["state"][index] if use_state else None)
                 value_loss = 0.5 * ((value - flat["returns"][index]) ** 2).mean()
                 entropy = dist.entropy().sum(-1).mean()
@@ -220,12 +236,27 @@ def train(args: Arguments) -> Path:
                 nn.utils.clip_grad_norm_(agent.parameters(), args.max_grad_norm)
                 optimizer.step()
         elapsed = time.perf_counter() - started
-        log.writerow([update, steps, round(elapsed, 2), float(np.mean(rewards_seen)),
-                      float(np.mean(final_costs)) if final_costs else ""])
+        log.writerow(
+            [
+                update,
+                steps,
+                round(elapsed, 2),
+                float(np.mean(rewards_seen)),
+                float(np.mean(final_costs)) if final_costs else "",
+            ]
+        )
         progress.flush()
     progress.close()
-    torch.save({"state_dict": agent.state_dict(), "obs_size": obs_size, "state_size": agent.state_size,
-                "hidden": args.hidden, "log_std_init": args.log_std_init}, run_dir / "model.pt")
+    torch.save(
+        {
+            "state_dict": agent.state_dict(),
+            "obs_size": obs_size,
+            "state_size": agent.state_size,
+            "hidden": args.hidden,
+            "log_std_init": args.log_std_init,
+        },
+        run_dir / "model.pt",
+    )
     return run_dir
 
 
@@ -252,8 +283,10 @@ class TorchPolicy:
 
     def __init__(self, agent: ActorCritic, env_config: dict[str, Any], name: str = "torch_ppo") -> None:
         self.agent, self.env_config, self.name = agent, env_config, name
-        self.information = ("own state, current and density measured at the vessel, neighbours' positions "
-                            "(the env observation); plain-torch PPO")
+        self.information = (
+            "own state, current and density measured at the vessel, neighbours' positions "
+            "(the env observation); plain-torch PPO"
+        )
 
     @classmethod
     def load(cls, run_dir: str | Path, name: str | None = None) -> TorchPolicy:
@@ -289,10 +322,18 @@ def main(argv: Sequence[str] | None = None) -> Path:
     for field in dataclasses.fields(Arguments):
         if field.name == "env_kwargs":
             continue
-        parser.add_argument(f"--{field.name.replace('_', '-')}", type=type(getattr(defaults, field.name)),
-                            default=getattr(defaults, field.name))
-    parser.add_argument("--env-kwargs", nargs="*", default=[], metavar="KEY=VALUE",
-                        help="ScenarioConfig overrides on top of the waypoint recipe's (values by yaml.safe_load)")
+        parser.add_argument(
+            f"--{field.name.replace('_', '-')}",
+            type=type(getattr(defaults, field.name)),
+            default=getattr(defaults, field.name),
+        )
+    parser.add_argument(
+        "--env-kwargs",
+        nargs="*",
+        default=[],
+        metavar="KEY=VALUE",
+        help="ScenarioConfig overrides on top of the waypoint recipe's (values by yaml.safe_load)",
+    )
     namespace = parser.parse_args(argv)
     values = {k: v for k, v in vars(namespace).items() if k != "env_kwargs"}
     overrides = {}

@@ -104,8 +104,14 @@ HYPERPARAMS_DIR = Path(__file__).resolve().parent / "hyperparams"
 
 #: Hyperparameter keys read by the train script (with their types); the rest go to the algorithm's constructor.
 TRAIN_KEYS: dict[str, tuple[type, ...]] = {
-    "policy": (str,), "n_envs": (int,), "n_timesteps": (int,), "env_kwargs": (dict,), "normalize": (bool, dict),
-    "eval_freq": (int,), "n_eval_envs": (int,), "save_freq": (int,),
+    "policy": (str,),
+    "n_envs": (int,),
+    "n_timesteps": (int,),
+    "env_kwargs": (dict,),
+    "normalize": (bool, dict),
+    "eval_freq": (int,),
+    "n_eval_envs": (int,),
+    "save_freq": (int,),
 }
 
 #: Constructor arguments set by the train script itself, never by the hyperparameters.
@@ -128,8 +134,9 @@ def _deep_merge(base: dict[str, Any], update: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
-def load_hyperparams(algo: str, scenario: str, path: str | Path | None = None,
-                     overrides: dict[str, Any] | None = None) -> dict[str, Any]:
+def load_hyperparams(
+    algo: str, scenario: str, path: str | Path | None = None, overrides: dict[str, Any] | None = None
+) -> dict[str, Any]:
     """Hyperparameters of ``algo`` for ``scenario``: ``defaults`` ⊕ ``<scenario>`` ⊕ ``overrides`` (deep merge).
 
     Raises:
@@ -208,8 +215,9 @@ def validate_hyperparams(algo: str, hyperparams: dict[str, Any]) -> dict[str, An
         if key in TRAIN_KEYS:
             types = TRAIN_KEYS[key]
             if isinstance(value, bool) and bool not in types or not isinstance(value, types):
-                raise ValueError(f"hyperparameter {key!r} must be {' or '.join(t.__name__ for t in types)}, "
-                                 f"got {value!r}")
+                raise ValueError(
+                    f"hyperparameter {key!r} must be {' or '.join(t.__name__ for t in types)}, got {value!r}"
+                )
             if types == (int,) and value < 1:
                 raise ValueError(f"hyperparameter {key!r} must be ≥ 1, got {value!r}")
             continue
@@ -222,7 +230,12 @@ def validate_hyperparams(algo: str, hyperparams: dict[str, Any]) -> dict[str, An
         elif isinstance(default, int) and not isinstance(default, bool):
             ok = isinstance(value, int) and not isinstance(value, bool)
         elif isinstance(default, float):
-            ok = isinstance(value, (int, float)) and not isinstance(value, bool) or schedulable and isinstance(value, str)
+            ok = (
+                isinstance(value, (int, float))
+                and not isinstance(value, bool)
+                or schedulable
+                and isinstance(value, str)
+            )
         else:
             ok = True  # None or a class default: the constructor checks it
         if not ok:
@@ -245,11 +258,18 @@ def next_run_dir(log_folder: str | Path, algo: str, scenario: str) -> Path:
 def checkpoints(run_dir: str | Path) -> list[Path]:
     """The run's checkpoint folders, newest first (``checkpoints/rl_model_<steps>_steps/``)."""
     folder = Path(run_dir) / "checkpoints"
-    found = sorted(
-        ((int(m.group(1)), p) for p in folder.iterdir()
-         if p.is_dir() and (m := re.fullmatch(rf"{CHECKPOINT_PREFIX}_(\d+)_steps", p.name))),
-        reverse=True,
-    ) if folder.is_dir() else []
+    found = (
+        sorted(
+            (
+                (int(m.group(1)), p)
+                for p in folder.iterdir()
+                if p.is_dir() and (m := re.fullmatch(rf"{CHECKPOINT_PREFIX}_(\d+)_steps", p.name))
+            ),
+            reverse=True,
+        )
+        if folder.is_dir()
+        else []
+    )
     return [p for _, p in found]
 
 
@@ -260,9 +280,15 @@ def _versions() -> dict[str, str]:
 
     import flowcov_env
 
-    return {"python": sys.version.split()[0], "flowcov_env": flowcov_env.__version__, "torch": str(torch.__version__),
-            "stable_baselines3": stable_baselines3.__version__, "gymnasium": gymnasium.__version__,
-            "pettingzoo": pettingzoo.__version__, "numpy": np.__version__}
+    return {
+        "python": sys.version.split()[0],
+        "flowcov_env": flowcov_env.__version__,
+        "torch": str(torch.__version__),
+        "stable_baselines3": stable_baselines3.__version__,
+        "gymnasium": gymnasium.__version__,
+        "pettingzoo": pettingzoo.__version__,
+        "numpy": np.__version__,
+    }
 
 
 # ---------------------------------------------------------------------------------------- atomic files
@@ -326,8 +352,12 @@ class RunKeeper(BaseCallback):
         self.pending_log: dict[str, dict] | None = None
 
     def state(self) -> dict[str, Any]:
-        return {"history": copy.deepcopy(self.history), "best_mean_reward": self.best_mean_reward,
-                "next_eval": self.next_eval, "next_save": self.next_save}
+        return {
+            "history": copy.deepcopy(self.history),
+            "best_mean_reward": self.best_mean_reward,
+            "next_eval": self.next_eval,
+            "next_save": self.next_save,
+        }
 
     def restore(self, state: dict[str, Any]) -> None:
         self.history = copy.deepcopy(state["history"])
@@ -361,8 +391,14 @@ class RunKeeper(BaseCallback):
         if self.model.get_vec_normalize_env() is not None:
             sync_envs_normalization(self.training_env, self.eval_env)
         self.eval_env.seed(self.eval_seed)
-        rewards, lengths = evaluate_policy(self.model, self.eval_env, n_eval_episodes=self.eval_env.num_envs,
-                                           deterministic=True, return_episode_rewards=True, warn=False)
+        rewards, lengths = evaluate_policy(
+            self.model,
+            self.eval_env,
+            n_eval_episodes=self.eval_env.num_envs,
+            deterministic=True,
+            return_episode_rewards=True,
+            warn=False,
+        )
         self.history["timesteps"].append(self.model.num_timesteps)
         self.history["results"].append(list(rewards))
         self.history["ep_lengths"].append(list(lengths))
@@ -397,17 +433,26 @@ class RunKeeper(BaseCallback):
         state = {
             "num_timesteps": steps,
             "env": base.get_state(),
-            "monitor": None if monitor is None else {k: copy.deepcopy(getattr(monitor, k)) for k in
-                                                     ("episode_returns", "episode_lengths", "episode_count")},
+            "monitor": None
+            if monitor is None
+            else {
+                k: copy.deepcopy(getattr(monitor, k)) for k in ("episode_returns", "episode_lengths", "episode_count")
+            },
             "normalize_returns": None if normalize is None else normalize.returns.copy(),
             "last_obs": copy.deepcopy(model._last_obs),
             "last_original_obs": copy.deepcopy(getattr(model, "_last_original_obs", None)),
             "last_episode_starts": copy.deepcopy(model._last_episode_starts),
             "episode_info": list(model.ep_info_buffer or []),
-            "rng": {"torch": torch.get_rng_state(), "numpy": np.random.get_state(), "python": random.getstate(),
-                    "action_space": model.action_space.np_random.bit_generator.state},
+            "rng": {
+                "torch": torch.get_rng_state(),
+                "numpy": np.random.get_state(),
+                "python": random.getstate(),
+                "action_space": model.action_space.np_random.bit_generator.state,
+            },
             "keeper": self.state(),
-            "log": {name: dict(getattr(logger, name)) for name in ("name_to_value", "name_to_count", "name_to_excluded")},
+            "log": {
+                name: dict(getattr(logger, name)) for name in ("name_to_value", "name_to_count", "name_to_excluded")
+            },
         }
         with open(partial / "state.pkl", "wb") as stream:
             pickle.dump(state, stream)
@@ -439,8 +484,9 @@ def _truncate_tensorboard(folder: Path, steps: int) -> None:
         shutil.rmtree(staging, ignore_errors=True)
 
 
-def _load_checkpoint(algo_class: type[BaseAlgorithm], folder: Path, venv: VecEnv, tensorboard_log: str
-                     ) -> tuple[BaseAlgorithm, VecEnv, dict[str, Any]]:
+def _load_checkpoint(
+    algo_class: type[BaseAlgorithm], folder: Path, venv: VecEnv, tensorboard_log: str
+) -> tuple[BaseAlgorithm, VecEnv, dict[str, Any]]:
     """The model, the (re-wrapped) training env and the run state of one checkpoint folder."""
     with open(folder / "state.pkl", "rb") as stream:
         state = pickle.load(stream)
@@ -514,8 +560,12 @@ def train(
     """
     torch.set_num_threads(threads)
     if resume is not None:
-        given = {"n_envs": n_envs, "env_kwargs": env_kwargs, "hyperparams": hyperparams,
-                 "hyperparams_file": hyperparams_file}
+        given = {
+            "n_envs": n_envs,
+            "env_kwargs": env_kwargs,
+            "hyperparams": hyperparams,
+            "hyperparams_file": hyperparams_file,
+        }
         refused = sorted(k for k, v in given.items() if v)
         if refused:
             raise ValueError(f"--resume continues a run as it was configured; it takes --timesteps only, got {refused}")
@@ -549,23 +599,30 @@ def train(
             model, venv, state = _resume(algo_class, run_dir, venv)
         else:
             venv = _wrap_normalize(venv, resolved.get("normalize"), gamma, training=True)
-            model = algo_class(resolved.get("policy", "MlpPolicy"), venv, seed=seed, device="cpu", verbose=verbose,
-                               **kwargs)
+            model = algo_class(
+                resolved.get("policy", "MlpPolicy"), venv, seed=seed, device="cpu", verbose=verbose, **kwargs
+            )
             state = None
             run_dir = next_run_dir(log_folder, algo, scenario)
             made_here = True
             config = {
-                "algo": algo, "scenario": scenario, "seed": seed, "n_timesteps": total,
-                "n_vessels": scenario_config.n_vessels, "hyperparams": resolved,
-                "env_config": scenario_to_data(scenario_config), "versions": _versions(),
+                "algo": algo,
+                "scenario": scenario,
+                "seed": seed,
+                "n_timesteps": total,
+                "n_vessels": scenario_config.n_vessels,
+                "hyperparams": resolved,
+                "env_config": scenario_to_data(scenario_config),
+                "versions": _versions(),
             }
             _dump(run_dir / "args.yml", args_record or {})
         _dump(run_dir / "config.yml", config)
         model.tensorboard_log = str(run_dir / "tb")
         if isinstance(venv, VecNormalize):
             eval_env = _wrap_normalize(eval_env, resolved.get("normalize"), gamma, training=False)
-        keeper = RunKeeper(run_dir, eval_env, eval_seed, int(resolved.get("eval_freq", 25_000)),
-                           int(resolved.get("save_freq", 50_000)))
+        keeper = RunKeeper(
+            run_dir, eval_env, eval_seed, int(resolved.get("eval_freq", 25_000)), int(resolved.get("save_freq", 50_000))
+        )
         if state is not None:
             keeper.restore(state["keeper"])
             keeper.pending_log = state["log"]
@@ -574,8 +631,13 @@ def train(
         if remaining <= 0:
             raise ValueError(f"{run_dir} is at {model.num_timesteps} agent-steps already; give a larger --timesteps")
         start = time.perf_counter()
-        model.learn(total_timesteps=remaining, callback=CallbackList([keeper, *callbacks]), progress_bar=progress_bar,
-                    reset_num_timesteps=resume is None, tb_log_name=algo.upper())
+        model.learn(
+            total_timesteps=remaining,
+            callback=CallbackList([keeper, *callbacks]),
+            progress_bar=progress_bar,
+            reset_num_timesteps=resume is None,
+            tb_log_name=algo.upper(),
+        )
         elapsed = time.perf_counter() - start
         keeper.init_callback(model)
         keeper.keep(final=True)
@@ -583,8 +645,11 @@ def train(
         _save_model(model, run_dir / "model.zip")
         if isinstance(venv, VecNormalize):
             _replace_into(run_dir / "vecnormalize.pkl", lambda temporary: venv.save(str(temporary)))
-        timing = {"agent_steps": int(model.num_timesteps), "seconds_this_session": round(elapsed, 1),
-                  "agent_steps_per_s_this_session": round(remaining / elapsed, 1) if elapsed > 0 else None}
+        timing = {
+            "agent_steps": int(model.num_timesteps),
+            "seconds_this_session": round(elapsed, 1),
+            "agent_steps_per_s_this_session": round(remaining / elapsed, 1) if elapsed > 0 else None,
+        }
         config.setdefault("training_sessions", []).append(timing)
         _dump(run_dir / "config.yml", config)
     except BaseException:
@@ -614,21 +679,43 @@ def _resume(algo_class: type[BaseAlgorithm], run_dir: Path, venv: VecEnv) -> tup
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="python -m training.train", description=__doc__.split("\n\n")[0],
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        prog="python -m training.train",
+        description=__doc__.split("\n\n")[0],
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     parser.add_argument("--algo", choices=sorted(ALGOS), default=None, help="(default: ppo)")
     parser.add_argument("--scenario", default=None, help="a flowcov_env preset (default: default)")
     parser.add_argument("--seed", type=int, default=None, help="(default: 0)")
-    parser.add_argument("--timesteps", "-n", type=int, default=None, help="agent-steps (default: the YAML's n_timesteps)")
-    parser.add_argument("--n-envs", type=int, default=None, help="env copies (rows = copies × vessels; default: the YAML's)")
-    parser.add_argument("--env-kwargs", nargs="*", default=[], metavar="KEY=VALUE",
-                        help="ScenarioConfig overrides, values parsed by yaml.safe_load (merged over the YAML's env_kwargs)")
-    parser.add_argument("--hyperparams", "-params", nargs="*", default=[], metavar="KEY=VALUE",
-                        help="hyperparameter overrides, values parsed by yaml.safe_load")
+    parser.add_argument(
+        "--timesteps", "-n", type=int, default=None, help="agent-steps (default: the YAML's n_timesteps)"
+    )
+    parser.add_argument(
+        "--n-envs", type=int, default=None, help="env copies (rows = copies × vessels; default: the YAML's)"
+    )
+    parser.add_argument(
+        "--env-kwargs",
+        nargs="*",
+        default=[],
+        metavar="KEY=VALUE",
+        help="ScenarioConfig overrides, values parsed by yaml.safe_load (merged over the YAML's env_kwargs)",
+    )
+    parser.add_argument(
+        "--hyperparams",
+        "-params",
+        nargs="*",
+        default=[],
+        metavar="KEY=VALUE",
+        help="hyperparameter overrides, values parsed by yaml.safe_load",
+    )
     parser.add_argument("--hyperparams-file", default=None, help="YAML file instead of training/hyperparams/<algo>.yml")
     parser.add_argument("--log-folder", "-f", default="logs", help="root of the run folders (default: %(default)s)")
-    parser.add_argument("--resume", default=None, metavar="RUN_DIR",
-                        help="continue a run from its newest checkpoint (takes --timesteps only)")
+    parser.add_argument(
+        "--resume",
+        default=None,
+        metavar="RUN_DIR",
+        help="continue a run from its newest checkpoint (takes --timesteps only)",
+    )
     parser.add_argument("--no-progress-bar", dest="progress_bar", action="store_false")
     parser.add_argument("--threads", type=int, default=1, help="torch threads (default: %(default)s)")
     parser.add_argument("--verbose", "-v", type=int, default=0)
@@ -639,17 +726,29 @@ def main(argv: Sequence[str] | None = None) -> Path:
     parser = build_parser()
     args = parser.parse_args(argv)
     if args.resume is not None:
-        refused = [flag for flag, value in (("--algo", args.algo), ("--scenario", args.scenario),
-                                            ("--seed", args.seed)) if value is not None]
+        refused = [
+            flag
+            for flag, value in (("--algo", args.algo), ("--scenario", args.scenario), ("--seed", args.seed))
+            if value is not None
+        ]
         if refused:
             parser.error(f"--resume continues a run as it was configured; it does not take {refused}")
     try:
         run_dir = train(
-            algo=args.algo or "ppo", scenario=args.scenario or "default", seed=0 if args.seed is None else args.seed,
-            timesteps=args.timesteps, n_envs=args.n_envs, env_kwargs=parse_key_values(args.env_kwargs),
-            hyperparams=parse_key_values(args.hyperparams), hyperparams_file=args.hyperparams_file,
-            log_folder=args.log_folder, resume=args.resume, progress_bar=args.progress_bar, verbose=args.verbose,
-            threads=args.threads, args_record=vars(args),
+            algo=args.algo or "ppo",
+            scenario=args.scenario or "default",
+            seed=0 if args.seed is None else args.seed,
+            timesteps=args.timesteps,
+            n_envs=args.n_envs,
+            env_kwargs=parse_key_values(args.env_kwargs),
+            hyperparams=parse_key_values(args.hyperparams),
+            hyperparams_file=args.hyperparams_file,
+            log_folder=args.log_folder,
+            resume=args.resume,
+            progress_bar=args.progress_bar,
+            verbose=args.verbose,
+            threads=args.threads,
+            args_record=vars(args),
         )
     except ValueError as error:
         parser.error(str(error))
