@@ -18,19 +18,19 @@ reward and the observation exist once. Nothing here keeps state between calls ex
 :class:`StepModel`'s cache of the current's panels (a pure function of the time).
 
 The compiled kernels (numba) are used where they apply, and the numpy references otherwise
-(``StepModel(use_kernels=False)``, or ``FLOWCOV_NUMBA=0``, or a spatially varying current).
+(``StepModel(use_kernels=False)``, or ``FLOWCOV_NUMBA=0``). Every current is spatially uniform.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from flowcov_env._numba import HAVE_NUMBA
+from flowcov_env.caching import TimeCache
 from flowcov_env.density import mixture_density, mixture_density_kernel, mixture_density_parallel
 from flowcov_env.fastpath import FastPartition, partition_statistics
 from flowcov_env.observation import (
@@ -98,7 +98,7 @@ class StepModel:
     speed_bound: float = field(init=False)
     speed_limit: float = field(init=False)
     fast_partition: FastPartition | None = field(init=False)
-    cache: dict = field(init=False, repr=False, compare=False)
+    cache: TimeCache = field(init=False, repr=False, compare=False)
     region_low: FloatArray = field(init=False, repr=False)
     region_high: FloatArray = field(init=False, repr=False)
 
@@ -124,11 +124,12 @@ class StepModel:
         set_(self, "speed_limit", DIVERGENCE_FACTOR * config.vessel.max_surge_speed * (1 + config.parameter_spread))
         # the peak current over any trip that starts within an episode (trips are shorter than an episode)
         set_(self, "speed_bound", float(config.current.max_speed(2.0 * config.episode_duration)))
+        cache = TimeCache()  # values that are pure functions of the time (stateless currents), shared below
+        set_(self, "cache", cache)
         fast = None
-        if use and (config.metric.kind == "euclidean" or config.current.is_uniform):
-            fast = FastPartition(grid, config.n_vessels, config.metric, config.current, self.speed_bound)
+        if use:
+            fast = FastPartition(grid, config.n_vessels, config.metric, config.current, self.speed_bound, cache=cache)
         set_(self, "fast_partition", fast)
-        set_(self, "cache", {})  # values that are pure functions of the time (stateless currents)
 
     @property
     def n_vessels(self) -> int:
@@ -139,9 +140,9 @@ class StepModel:
         decision time of an episode at once, for a stateless current; a no-op after the first call.
         """
         config = self.config
-        if self.cache.get("prefetched") or not self.use_kernels or not config.current.is_uniform:
+        if ("prefetched",) in self.cache or not self.use_kernels:
             return
-        self.cache["prefetched"] = True
+        self.cache.put(("prefetched",), True)
         if config.current.state_size != 0:
             return
         times, t = [], 0.0
@@ -154,8 +155,8 @@ class StepModel:
         stages = _stage_currents_now(config.current, none, times, h, config.physics_substeps)
         w = np.asarray(config.current.uniform_velocity(none, times)).reshape(-1, 2)
         for k, value in enumerate(times.tolist()):
-            self.cache[("stages", value)] = np.ascontiguousarray(stages[k : k + 1])
-            self.cache[("w", value)] = np.ascontiguousarray(w[k : k + 1])
+            self.cache.put(("stages", value), np.ascontiguousarray(stages[k : k + 1]))
+            self.cache.put(("w", value), np.ascontiguousarray(w[k : k + 1]))
         if self.fast_partition is not None:
             self.fast_partition.prefetch(times)
 
@@ -263,7 +264,6 @@ def integrate(
     """
     config = model.config
     h = config.control_period / config.physics_substeps
-    current = config.current
     if velocity is None:
         velocity = config.action_mode != "thrust"
     if not velocity:
@@ -272,7 +272,7 @@ def integrate(
     else:
         setpoint = model.setpoint_scale * np.where(action[..., :1] < 0, [0.25, 1.0], 1.0) * action
         tau = setpoint
-    if model.use_kernels and current.is_uniform:
+    if model.use_kernels:
         eta_out, nu_out, tau_mean = np.empty_like(eta), np.empty_like(nu), np.empty(action.shape)
         sound = np.empty(action.shape[:-1], dtype=np.bool_)
         run = integrate_uniform_parallel if parallel and eta.shape[0] > 1 else integrate_uniform_kernel
@@ -306,7 +306,7 @@ def integrate(
 
 
 def _stage_currents(model, current_state, t, h, substeps) -> FloatArray:
-    """W at the start, middle and end of every substep, (B, S, 3, 2), at the times RK4 evaluates it."""
+    """The current w at the start, middle and end of every substep, (B, S, 3, 2), at the times RK4 evaluates it."""
     current = model.config.current
     return _by_time(
         model, "stages", current_state, t, lambda state, times: _stage_currents_now(current, state, times, h, substeps)
@@ -322,7 +322,7 @@ def _by_time(model: StepModel, name: str, current_state: FloatArray, t: FloatArr
     key = (name, float(t[0]))
     value = model.cache.get(key)
     if value is None:
-        value = _remember(model.cache, key, np.ascontiguousarray(compute(current_state[:1], t[:1])))
+        value = model.cache.put(key, np.ascontiguousarray(compute(current_state[:1], t[:1])))
     return value if t.shape[0] == 1 else np.broadcast_to(value, (t.shape[0],) + value.shape[1:])
 
 
@@ -335,7 +335,7 @@ def _stage_currents_now(current, current_state, t, h, substeps) -> FloatArray:
 
 
 def _integrate_numpy(model, eta, nu, coefficients, tau, setpoint, current_state, t, h, velocity):
-    """The numpy reference integrator (any current, spatially varying included)."""
+    """The numpy reference integrator (the current felt at each vessel's position at every RK4 stage)."""
     config = model.config
     current = config.current
 
@@ -467,11 +467,7 @@ def observe(
     phi = measured_density(model, positions, centres, weights, parallel)
     current = model.config.current
     if model.use_kernels:
-        w = (
-            current_now(model, current_state, t)
-            if current.is_uniform
-            else current.velocity(current_state, positions, t)
-        )
+        w = current_now(model, current_state, t)
         return build_observations_compiled(
             model.observation_layout, scales, eta, nu, w, phi, cycle, centroids, parallel
         )
@@ -489,13 +485,6 @@ def current_now(model: StepModel, current_state: FloatArray, t: FloatArray) -> F
         t,
         lambda state, times: np.asarray(current.uniform_velocity(state, times)).reshape(-1, 2),
     )
-
-
-def _remember(cache: dict, key: Any, value: Any) -> Any:
-    if len(cache) >= 16384:
-        cache.clear()
-    cache[key] = value
-    return value
 
 
 def global_state(
@@ -531,11 +520,8 @@ def global_state(
 
 
 def current_at_vessels(model: StepModel, current_state: FloatArray, positions: FloatArray, t: FloatArray) -> FloatArray:
-    """W at each vessel, (B, n, 2) m/s, for positions (B, n, 2) (a uniform current through the time cache)."""
-    current = model.config.current
-    if current.is_uniform:
-        return np.broadcast_to(current_now(model, current_state, t)[:, None, :], positions.shape)
-    return np.asarray(current.velocity(current_state, positions, t))
+    """The current w at each vessel, (B, n, 2) m/s, for positions (B, n, 2) (through the time cache)."""
+    return np.broadcast_to(current_now(model, current_state, t)[:, None, :], positions.shape)
 
 
 def waypoint_targets(model: StepModel, positions: FloatArray, action: FloatArray) -> FloatArray:

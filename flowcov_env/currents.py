@@ -47,9 +47,6 @@ def _expand_time(t: FloatArray | float, target_ndim: int) -> FloatArray:
 class CurrentField(ABC):
     """A spatially uniform current w(t) (the paper's model); subclasses are frozen dataclasses."""
 
-    #: True when w does not depend on position, so the closed-form travel time of MODEL §4 applies.
-    is_uniform: bool = True
-
     #: True when D(T) = T·w(t) for every trip length T (a steady current, or one the metric holds at its
     #: present value), so the warped fixed point of MODEL §4 is the frozen-current time itself.
     mean_is_present: bool = False
@@ -81,7 +78,7 @@ class CurrentField(ABC):
         """An upper bound of ‖w(t)‖ (m/s) over 0 ≤ t ≤ ``horizon`` s."""
 
     def velocity(self, state: FloatArray, points: FloatArray, t: FloatArray | float) -> FloatArray:
-        """W at ``points`` (``(*batch, P, 2)``, m) and time ``t``: m/s, the shape of ``points``."""
+        """The current w at ``points`` (``(*batch, P, 2)``, m) and time ``t``: m/s, the shape of ``points``."""
         w = self.uniform_velocity(state, t)
         return np.broadcast_to(w[..., None, :], np.broadcast_shapes(points.shape, w[..., None, :].shape))
 

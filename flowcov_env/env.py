@@ -325,7 +325,7 @@ class FlowCoverageEnv(ParallelEnv):
         return mixture_density(points.reshape(-1, 2), centres, sigmas, weights).reshape(points.shape[:-1])
 
     def current(self, points: FloatArray, t: float | None = None) -> FloatArray:
-        """W (m/s) at ``points`` (..., 2) m and time ``t`` s (now by default; a stochastic current's present state)."""
+        """The current w (m/s) at ``points`` (..., 2) m and time ``t`` s (default: now; a random current's state)."""
         points = np.asarray(points, dtype=np.float64)
         flat = points.reshape(-1, 2)
         w = self.config.current.velocity(self.simulation.current_state[0], flat, self.time if t is None else t)

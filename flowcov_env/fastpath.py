@@ -2,7 +2,7 @@
 
 :func:`partition_statistics` returns the same :class:`~flowcov_env.partition.CellStatistics` as
 ``cell_statistics(travel_cost(...), ...)`` (the numpy reference, which it falls back to where the kernel
-does not apply: no numba, per-vessel densities, spatially varying currents, or a copy whose mean current
+does not apply: no numba, per-vessel densities, or a copy whose mean current
 the panels cannot represent to ``PANEL_TOLERANCE``). Differences to the reference are rounding in the
 Euclidean case and, for the warped metric, the panel fit of the mean current m(τ) = D(τ)/τ, which is
 checked at every call to within ``PANEL_TOLERANCE`` × U (so travel times agree to about that relative
@@ -22,6 +22,7 @@ from numpy.typing import NDArray
 
 from flowcov_env import kernels
 from flowcov_env._numba import HAVE_NUMBA
+from flowcov_env.caching import TimeCache
 from flowcov_env.currents import CurrentField
 from flowcov_env.metric import MetricConfig, travel_cost
 from flowcov_env.partition import CellStatistics, Grid, cell_statistics
@@ -57,7 +58,6 @@ class TileLayout:
         tile_x, tile_y: (C,) point coordinates in tile-major order, m.
         tile_start: (tiles + 1,) offsets of each tile's points.
         tile_box: (tiles, 4) (x_lo, x_hi, y_lo, y_hi) of each tile's points, m.
-        tile_of_point: (C,) position of grid point c (row-major) in the tile-major order.
         tile_point: (C,) the grid point (row-major index) at each tile-major position.
         tile_radius: (tiles,) half-diagonal of each tile's box, m.
         radius: the largest half-diagonal of a tile's box, m.
@@ -67,7 +67,6 @@ class TileLayout:
     tile_y: FloatArray
     tile_start: NDArray[np.int64]
     tile_box: FloatArray
-    tile_of_point: NDArray[np.int64]
     tile_point: NDArray[np.int64]
     tile_radius: FloatArray
     radius: float
@@ -98,19 +97,16 @@ def tile_layout(grid: Grid, tile_cells: int) -> TileLayout:
             starts.append(starts[-1] + ix.size * iy.size)
             boxes.append((xs[ix[0]], xs[ix[-1]], ys[iy[0]], ys[iy[-1]]))
     perm = np.concatenate(order)
-    inverse = np.empty_like(perm)
-    inverse[perm] = np.arange(perm.size)
     box = np.asarray(boxes, dtype=np.float64)
     tile_radius = 0.5 * np.hypot(box[:, 1] - box[:, 0], box[:, 3] - box[:, 2])
     radius = float(tile_radius.max())
-    for array in (perm, inverse, box, tile_radius):
+    for array in (perm, box, tile_radius):
         array.setflags(write=False)
     return TileLayout(
         tile_x=np.ascontiguousarray(points[perm, 0]),
         tile_y=np.ascontiguousarray(points[perm, 1]),
         tile_start=np.asarray(starts, dtype=np.int64),
         tile_box=box,
-        tile_of_point=inverse.astype(np.int64),
         tile_point=perm.astype(np.int64),
         tile_radius=tile_radius,
         radius=radius,
@@ -170,9 +166,6 @@ class FastPartition:
     so copies in lockstep and later episodes share them.
     """
 
-    #: cached times (a deterministic current's episode has max_cycles + 1 of them)
-    cache_size = 8192
-
     def __init__(
         self,
         grid: Grid,
@@ -181,6 +174,7 @@ class FastPartition:
         current: CurrentField,
         speed_bound: float = math.inf,
         tile_cells: int | None = None,
+        cache: TimeCache | None = None,
     ) -> None:
         self.grid, self.metric, self.current = grid, metric, current
         self.layout = tile_layout(grid, tile_cells or default_tile_cells(grid, n_vessels))
@@ -195,7 +189,7 @@ class FastPartition:
         box = self.layout
         diagonal = math.hypot(box.tile_x.max() - box.tile_x.min(), box.tile_y.max() - box.tile_y.min())
         self.n_panels = max(2, math.ceil(1.5 * diagonal / slowest / self.delta))
-        self._cache: dict[tuple[float, int], _Tables] = {}
+        self._cache = cache if cache is not None else TimeCache()  # the panels by time (shared with the StepModel)
         # the Euclidean metric skips the tiles: a brute-force pass over the grid costs less at these sizes
         self._grid_x = np.ascontiguousarray(grid.points[:, 0])
         self._grid_y = np.ascontiguousarray(grid.points[:, 1])
@@ -206,7 +200,7 @@ class FastPartition:
         n_panels = self.n_panels if n_panels is None else n_panels
         batch = t.shape[0]
         if not self.warped:
-            key = (math.nan, batch)
+            key = ("no panels", batch)
             tables = self._cache.get(key)
             if tables is None:
                 tables = _Tables(
@@ -220,7 +214,7 @@ class FastPartition:
                     np.zeros((batch, 2)),
                     0,
                 )
-                self._cache = {key: tables}
+                self._cache.put(key, tables)
             return tables
         if current_state.shape[-1] != 0:
             return self._fit(current_state, t, n_panels)
@@ -239,22 +233,17 @@ class FastPartition:
         if not self.warped or self.current.state_size != 0:
             return
         times = np.asarray(times, dtype=np.float64)
-        missing = [k for k, value in enumerate(times) if (float(value), self.n_panels) not in self._cache]
-        if not missing or len(self._cache) + len(missing) > self.cache_size:
+        missing = [k for k, value in enumerate(times) if ("panels", float(value), self.n_panels) not in self._cache]
+        if not missing or not self._cache.has_room(len(missing)):
             return
         tables = self._fit(np.zeros((len(missing), 0)), times[missing], self.n_panels)
         for row, k in enumerate(missing):
-            self._cache[(float(times[k]), self.n_panels)] = tables.take(np.array([row]))
+            self._cache.put(("panels", float(times[k]), self.n_panels), tables.take(np.array([row])))
 
     def _cached(self, t: float, n_panels: int) -> _Tables:
-        key = (t, n_panels)
-        tables = self._cache.get(key)
-        if tables is None:
-            if len(self._cache) >= self.cache_size:
-                self._cache.clear()
-            tables = self._fit(np.zeros((1, 0)), np.array([t]), n_panels)
-            self._cache[key] = tables
-        return tables
+        return self._cache.get_or_compute(
+            ("panels", t, n_panels), lambda: self._fit(np.zeros((1, 0)), np.array([t]), n_panels)
+        )
 
     def _fit(self, current_state: FloatArray, t: FloatArray, n_panels: int) -> _Tables:
         """Fit the mean-current panels of every copy and derive the band factors; where a panel misses
@@ -518,7 +507,7 @@ def partition_statistics(
     positions = np.asarray(positions, dtype=np.float64)
     batch = positions.shape[0]
     t_arr = np.broadcast_to(np.asarray(t, dtype=np.float64), (batch,))
-    if not (use_kernel and HAVE_NUMBA) or (metric.kind == "warped" and not current.is_uniform):
+    if not (use_kernel and HAVE_NUMBA):
         return _reference(grid, positions, density, metric, current, current_state, t_arr)
     engine = FastPartition(grid, positions.shape[1], metric, current, speed_bound, tile_cells)
     return engine(positions, density, current_state, t_arr, parallel=parallel)

@@ -107,7 +107,5 @@ def travel_cost(
     offset = points[None, :, :] - positions[..., :, None, :]
     if metric.kind == "euclidean":
         return np.einsum("...k,...k->...", offset, offset)
-    if not current.is_uniform:
-        raise NotImplementedError("the warped metric is implemented for spatially uniform currents (MODEL §4)")
     times = warped_travel_time(offset, current, current_state, t, metric.speed, metric.fixed_point_iterations)
     return (metric.speed * times) ** 2

@@ -13,6 +13,7 @@ on the grid, time by the episode length. Every feature is then clipped to the bo
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -86,6 +87,14 @@ class ObservationLayout:
             ("time", 1, 0.0, 1.0),
         )
         return base + tuple((name, 2, -2 * far, 2 * far) for name in ("centroid",) if name in self.extras)
+
+    @functools.cached_property
+    def kernel_constants(self) -> tuple[NDArray[np.int64], NDArray[np.float32], NDArray[np.float32]]:
+        """The compiled kernel's start columns of every feature (−1 if absent) and the bounds, made once."""
+        slices = self.slices()
+        names = ("position", "heading", "body_velocity", "current", "density", "neighbours", "time", "centroid")
+        offsets = np.array([slices[name].start if name in slices else -1 for name in names], dtype=np.int64)
+        return (offsets, *self.bounds())
 
     def bounds(self) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
         """Per-entry low and high of the observation vector (float32)."""
@@ -446,8 +455,7 @@ def build_observations_compiled(
     with_centroid = "centroid" in layout.extras
     if with_centroid and centroids is None:
         raise ValueError("the 'centroid' observation extra needs the cell centroids")
-    cached = _compiled_constants(layout)
-    offsets, low, high = cached
+    offsets, low, high = layout.kernel_constants
     stride = 1
     if current.ndim == 2:
         current, stride = current[:, None, :], 0
@@ -481,17 +489,3 @@ def build_observations_compiled(
         out,
     )
     return out
-
-
-_CONSTANTS: dict[ObservationLayout, tuple[NDArray[np.int64], NDArray[np.float32], NDArray[np.float32]]] = {}
-
-
-def _compiled_constants(layout: ObservationLayout):
-    constants = _CONSTANTS.get(layout)
-    if constants is None:
-        slices = layout.slices()
-        names = ("position", "heading", "body_velocity", "current", "density", "neighbours", "time", "centroid")
-        offsets = np.array([slices[name].start if name in slices else -1 for name in names], dtype=np.int64)
-        constants = (offsets, *layout.bounds())
-        _CONSTANTS[layout] = constants
-    return constants

@@ -215,8 +215,6 @@ class ScenarioConfig:
                     f"scenario {self.name!r}: metric.speed = {self.metric.speed} m/s does not beat the current's "
                     f"peak speed {fastest_current:.3g} m/s over the episode; the warped metric needs U > ‖w‖"
                 )
-            if not self.current.is_uniform:
-                raise ValueError(f"scenario {self.name!r}: the warped metric needs a spatially uniform current")
 
     @property
     def hold_periods(self) -> int:

@@ -169,7 +169,7 @@ def kinematic_rates(psi, u, v, r, w_x, w_y):
 
 
 def rk4_stage(y, k, step):
-    """Y + step·k, the state at an intermediate RK4 stage (step = h/2 or h)."""
+    """The state y + step·k at an intermediate RK4 stage (step = h/2 or h)."""
     return y + step * k
 
 
