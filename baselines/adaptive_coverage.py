@@ -1,4 +1,4 @@
-r"""The paper's adaptive coverage controller (Zuo et al. 2016, §4; MODEL §5–§7) as a decentralised Policy.
+r"""The paper's adaptive coverage controller (Zuo et al. 2016, §4; docs/model.md §5–§7) as a decentralised Policy.
 
 Per vessel i, at every decision (period Δ = the scenario's ``control_period``; the env holds the inputs
 over its ``physics_substeps``):
@@ -11,7 +11,7 @@ over its ``physics_substeps``):
    *shared by communication* when ζ > 0; the neighbours and the weights l_ij = shared boundary length come
    from vessel i's own partition; a neighbour is identified by the position it broadcasts with its â_j).
 3. **Cell** (:mod:`baselines.local_cells`): vessel i's warped cell (10) among the positions it observes,
-   computed with the env's partition code (:func:`flowcov_env.fastpath.partition_statistics`)
+   computed with the env's partition code (:func:`flowcov_env.partition.partition_statistics`)
    and the current it measures, frozen (Euclidean cells in a Euclidean scenario); its estimated mass and
    centroid Ĉ_i (17) use φ̂_i = Kᵀâ_i.
 4. **Guidance** (:mod:`baselines.guidance`): (19) towards Ĉ_i (kept inside Q: an empty cell's

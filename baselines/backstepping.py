@@ -1,4 +1,4 @@
-r"""Adaptive backstepping (40)/(44) of MODEL §7: thrust and torque that make u → α_u, r → α_r.
+r"""Adaptive backstepping (40)/(44) of docs/model.md §7: thrust and torque that make u → α_u, r → α_r.
 
 With z₁ = u − α_u, z₂ = r − α_r and Θ = [m_u, m_v, m_uv, m_r, d_u, d_r] unknown,
 
@@ -11,7 +11,7 @@ With z₁ = u − α_u, z₂ = r − α_r and Θ = [m_u, m_v, m_uv, m_r, d_u, d_
 so that V = ½c_β β² + ½m_u z₁² + ½m_r z₂² + ½Θ̃ᵀΓ⁻¹Θ̃ has V̇ = −c_β k₂β² − k₄z₁² − k₅z₂² (c_β = 1 is the
 paper's V; it only weighs the heading term against the kinetic ones).
 
-**The α̇ route (MODEL §7): the 6-parameter law with a numerically filtered derivative of α.** α̇ is
+**The α̇ route (docs/model.md §7): the 6-parameter law with a numerically filtered derivative of α.** α̇ is
 not expanded analytically (that needs v̇, which depends on the unknown m_u, m_v, d_v, and is where the
 paper's 8-parameter vector (36) comes from); instead α̇_k = a·α̇_{k−1} + (1 − a)(α_k − α_{k−1})/Δ with
 a = τ_f/(τ_f + Δ) (a first-order "dirty derivative" with time constant τ_f, reset to 0 at a change of

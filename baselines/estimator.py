@@ -1,4 +1,4 @@
-r"""The online density estimate of Lemma 2 (MODEL §5), per vessel, in the Λ/λ form.
+r"""The online density estimate of Lemma 2 (docs/model.md §5), per vessel, in the Λ/λ form.
 
 Each vessel i measures φ(p_i) where it is and keeps
 

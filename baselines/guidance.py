@@ -1,4 +1,4 @@
-r"""Kinematic guidance (19) towards a target point, with the guards a real vessel needs (MODEL §6).
+r"""Kinematic guidance (19) towards a target point, with the guards a real vessel needs (docs/model.md §6).
 
 With θ = atan2(y_c − y, x_c − x), e = ‖C − p‖, β = wrap(θ − ψ) and the measured current w
 (V_c = ‖w‖, φ_c its direction), the law (19) is

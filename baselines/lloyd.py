@@ -11,9 +11,9 @@ target is the centroid, nothing else).
 
 :func:`best_cvt` is the static reference: Lloyd's iteration p ← C(p) on the grid with many random restarts
 (vectorised over a leading batch axis with the env's partition,
-:func:`flowcov_env.fastpath.partition_statistics`), the best centroidal configuration found and its cost
+:func:`flowcov_env.partition.partition_statistics`), the best centroidal configuration found and its cost
 H_CVT for the given density and metric, no dynamics. For the warped metric the centroid of a warped cell
-is the paper's heuristic target, not a stationary point of H (MODEL, last erratum); :func:`refine_cost`
+is the paper's heuristic target, not a stationary point of H (docs/model.md §8); :func:`refine_cost`
 descends H itself from a configuration (the generalised Lloyd step p_i ← p_i − ∇_{p_i}H / 2M_i, which is
 Lloyd's step in the Euclidean case) so the two can be compared.
 """
@@ -36,9 +36,7 @@ from baselines.adaptive_coverage import (
     preset_for,
 )
 from flowcov_env.currents import CurrentField
-from flowcov_env.fastpath import partition_statistics
-from flowcov_env.metric import MetricConfig, travel_cost
-from flowcov_env.partition import Grid, cell_statistics
+from flowcov_env.partition import Grid, MetricConfig, cell_statistics, partition_statistics, travel_cost
 
 FloatArray = NDArray[np.float64]
 
@@ -122,7 +120,7 @@ def lloyd_step(
 ) -> tuple[FloatArray, FloatArray]:
     """One Lloyd step on (n, 2) or a batch (B, n, 2): the centroids of the cells, and H before the step.
 
-    The partition is the env's (:func:`flowcov_env.fastpath.partition_statistics`: its kernel, or the numpy
+    The partition is the env's (:func:`flowcov_env.partition.partition_statistics`: its kernel, or the numpy
     reference without numba); ``speed_bound`` bounds ‖w‖ (m/s) over the trips, as the env's does.
     """
     positions = np.asarray(positions, dtype=np.float64)

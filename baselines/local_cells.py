@@ -2,10 +2,10 @@
 
 Vessel i knows its own position and the other vessels' positions relative to it (its observation), and
 the current it measures where it is. It computes the partition (5)/(10) of Q among those positions with
-:func:`flowcov_env.fastpath.partition_statistics` (the env's own kernel, or its numpy reference
-:func:`flowcov_env.metric.travel_cost` + :func:`flowcov_env.partition.cell_statistics`; never a copy),
+:func:`flowcov_env.partition.partition_statistics` (the env's own kernel, or its numpy reference
+:func:`flowcov_env.partition.travel_cost` + :func:`flowcov_env.partition.cell_statistics`; never a copy),
 **freezing the measured current**: in the vessel's view w is uniform and constant, equal to what it
-measures now, so the travel time is the closed form of MODEL §4 and the fixed point is not needed
+measures now, so the travel time is the closed form of docs/model.md §4 and the fixed point is not needed
 (``fixed_point_iterations = 0``). The true partition (the env's) uses the current's actual time course.
 
 The views of all vessels are stacked on a leading batch axis for speed; row ``i`` of every array depends
@@ -21,9 +21,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from flowcov_env.currents import FrozenUniformCurrent
-from flowcov_env.fastpath import partition_statistics
-from flowcov_env.metric import MetricConfig, travel_cost
-from flowcov_env.partition import CellStatistics, Grid
+from flowcov_env.partition import CellStatistics, Grid, MetricConfig, partition_statistics, travel_cost
 
 FloatArray = NDArray[np.float64]
 
@@ -141,7 +139,7 @@ def descent_targets(
     ∇_{p_i}H_i = ∫_{W_i} ∂f(p_i, q)/∂p_i φ̂_i dq (the boundary terms of ∇H cancel), by central differences
     of the own cell's cost with its labels held, step a quarter grid spacing. For the Euclidean cost
     ∇H_i = 2M̂_i(p_i − Ĉ_i) and this is Ĉ_i exactly; for the warped cost it is the point a Lloyd-type
-    step of H itself moves to (the centroid is not, MODEL last erratum).
+    step of H itself moves to (the centroid is not, docs/model.md §8).
     """
     points = grid.points if points is None else points
     x_min, x_max, y_min, y_max = grid.region

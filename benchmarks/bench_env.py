@@ -9,7 +9,7 @@ window; resets inside the window count against throughput):
 * the batched env, :class:`flowcov_env.batched.BatchedFlowCoverageEnv`, B = 1, 64, 1024 copies on 32² and
   64² grids (automatic resets inside the window), default (warped metric) scenario, plus ``still_water``
   (Euclidean metric) and the default with the current frozen over each trip (``fixed_point_iterations=0``,
-  the other reading MODEL.md allows) at 1024 copies × 32²; all three again at 1024 × 32² with the copies
+  the other reading docs/model.md allows) at 1024 copies × 32²; all three again at 1024 × 32² with the copies
   spread over every core (``parallel=True``: numba threads), as VMAS's torch spreads its work;
 * the peers: PettingZoo MPE2 ``simple_spread_v4`` (N = 8) and VMAS ``simple_spread`` (8 agents, 1,024
   envs, CPU), skipped with a note when not installed (``pip install mpe2 vmas``);
@@ -77,10 +77,10 @@ def bench_batched(
     import numpy as np
 
     from benchmarks import peers
-    from benchmarks.peers import BenchResult, _RssProbe
+    from benchmarks.peers import BenchResult, RssProbe
     from flowcov_env.batched import BatchedFlowCoverageEnv
 
-    probe = _RssProbe()
+    probe = RssProbe()
     env = BatchedFlowCoverageEnv(
         num_envs, scenario=scenario, grid_cells=grid_cells, n_vessels=n_vessels, parallel=parallel, **(overrides or {})
     )
@@ -101,7 +101,7 @@ def bench_batched(
         return steps
 
     run(clock() + warmup_s, 1)
-    cpu = peers._CpuProbe() if hasattr(peers, "_CpuProbe") else None
+    cpu = peers.CpuProbe()
     start = clock()
     batch_steps = run(start + seconds, min_steps)
     elapsed = clock() - start
@@ -185,20 +185,20 @@ def bench_iteration_floor(
     """
     import numpy as np
 
-    from flowcov_env import kernels
     from flowcov_env._numba import njit
+    from flowcov_env.partition import kernels
 
     @njit(fastmath={"contract"})
     def owner_times(dx, dy, out, w0x, w0y, speed_sq, iterations, coefficients, centre, inv_half):
         c = coefficients
         for k in range(dx.shape[0]):
-            out[k] = kernels._travel_time(dx[k], dy[k], dx[k] * dx[k] + dy[k] * dy[k], w0x, w0y, speed_sq)
+            out[k] = kernels.straight_travel_time(dx[k], dy[k], dx[k] * dx[k] + dy[k] * dy[k], w0x, w0y, speed_sq)
         for _ in range(iterations):
             for k in range(dx.shape[0]):
                 s = (out[k] - centre) * inv_half
-                mx = kernels._horner(c[0], c[1], c[2], c[3], c[4], c[5], s)
-                my = kernels._horner(c[6], c[7], c[8], c[9], c[10], c[11], s)
-                out[k] = kernels._travel_time(dx[k], dy[k], dx[k] * dx[k] + dy[k] * dy[k], mx, my, speed_sq)
+                mx = kernels.horner(c[0], c[1], c[2], c[3], c[4], c[5], s)
+                my = kernels.horner(c[6], c[7], c[8], c[9], c[10], c[11], s)
+                out[k] = kernels.straight_travel_time(dx[k], dy[k], dx[k] * dx[k] + dy[k] * dy[k], mx, my, speed_sq)
 
     rng = np.random.default_rng(seed)
     points = grid_cells * grid_cells
@@ -287,7 +287,7 @@ def main(argv: list[str] | None = None) -> int:
             scenario="still_water",
             name=f"flowcov batched (B={batches[-1]}, still_water, 32², {threads} threads)",
         )
-    # the default with the current frozen at t over each trip (MODEL.md §4's other reading; no fixed point)
+    # the default with the current frozen at t over each trip (docs/model.md §4's other reading; no fixed point)
     frozen_metric = {"metric": {"fixed_point_iterations": 0}}
     frozen = measure(
         "flowcov",

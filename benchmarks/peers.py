@@ -84,48 +84,38 @@ class BenchResult:
 
 
 # --------------------------------------------------------------------------------------------
-# Memory helpers
+# Memory and CPU probes (psutil)
 # --------------------------------------------------------------------------------------------
 
 _MIB = 1024.0 * 1024.0
 
 
-def _proc_status_kib(field: str) -> float | None:
-    """Value of ``field`` (e.g. ``VmRSS``) from /proc/self/status in KiB, or None."""
-    try:
-        with open("/proc/self/status", encoding="ascii") as fh:
-            for line in fh:
-                if line.startswith(field + ":"):
-                    return float(line.split()[1])
-    except OSError:
-        return None
-    return None
-
-
-def _ru_maxrss_mb() -> float:
-    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-    # Linux reports KiB, macOS bytes.
-    return peak / _MIB if sys.platform == "darwin" else peak / 1024.0
-
-
 def _current_rss_mb() -> float:
-    kib = _proc_status_kib("VmRSS")
-    return kib / 1024.0 if kib is not None else _ru_maxrss_mb()
+    import psutil
+
+    return psutil.Process().memory_info().rss / _MIB
 
 
 def _peak_rss_mb() -> float:
     """RSS high-water mark of this process in MiB.
 
-    Prefers ``VmHWM`` over ``ru_maxrss``: on Linux ``ru_maxrss`` survives ``execve``, so a
-    freshly spawned child inherits the *parent's* peak (a 1.5 GiB parent gives a spawned child a
-    1.5 GiB ``ru_maxrss``), whereas ``VmHWM`` belongs to the new address space.
+    psutil has no high-water mark on Linux, so this reads the kernel's ``VmHWM`` (it belongs to the present
+    address space, unlike ``ru_maxrss``, which a spawned child inherits from its parent), and falls back to
+    ``ru_maxrss`` elsewhere.
     """
-    kib = _proc_status_kib("VmHWM")
-    return kib / 1024.0 if kib is not None else _ru_maxrss_mb()
+    try:
+        with open("/proc/self/status", encoding="ascii") as fh:
+            for line in fh:
+                if line.startswith("VmHWM:"):
+                    return float(line.split()[1]) / 1024.0
+    except OSError:
+        pass
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    return peak / _MIB if sys.platform == "darwin" else peak / 1024.0  # macOS bytes, Linux KiB
 
 
 def _reset_peak_rss() -> bool:
-    """Reset the RSS high-water mark to the current RSS (Linux >= 4.0). True on success."""
+    """Reset the RSS high-water mark to the current RSS (Linux ≥ 4.0). True on success."""
     try:
         with open("/proc/self/clear_refs", "w", encoding="ascii") as fh:
             fh.write("5")
@@ -134,7 +124,7 @@ def _reset_peak_rss() -> bool:
         return False
 
 
-class _RssProbe:
+class RssProbe:
     """Peak RSS increase from construction until :meth:`increase_mb` is called."""
 
     def __init__(self) -> None:
@@ -145,41 +135,37 @@ class _RssProbe:
         return max(0.0, _peak_rss_mb() - self.base_mb)
 
 
-class _CpuProbe:
-    """CPU used by *other* processes during a timed window, in cores (Linux; None elsewhere).
+class CpuProbe:
+    """CPU used by *other* processes during a timed window, in cores (psutil).
 
-    System-wide busy time from /proc/stat minus this process's own CPU time, divided by wall
-    time. Anything much above ~0.05 means the figures were taken on a shared, busy machine.
+    System-wide busy time minus this process's own CPU time, divided by wall time. Anything much above
+    ~0.05 means the figures were taken on a shared, busy machine.
     """
 
     def __init__(self) -> None:
+        import psutil
+
+        self._process = psutil.Process()
         self._t0 = time.perf_counter()
         self._sys0 = self._system_busy_s()
         self._own0 = self._own_cpu_s()
 
     @staticmethod
-    def _system_busy_s() -> float | None:
-        try:
-            with open("/proc/stat", encoding="ascii") as fh:
-                fields = [float(x) for x in fh.readline().split()[1:]]
-        except (OSError, ValueError):
-            return None
-        idle = fields[3] + (fields[4] if len(fields) > 4 else 0.0)  # idle + iowait
-        busy = sum(fields[:8]) - idle  # user nice system idle iowait irq softirq steal
-        return busy / os.sysconf("SC_CLK_TCK")
+    def _system_busy_s() -> float:
+        import psutil
 
-    @staticmethod
-    def _own_cpu_s() -> float:
-        t = os.times()
-        return t.user + t.system
+        times = psutil.cpu_times()
+        return sum(times) - times.idle - getattr(times, "iowait", 0.0)
+
+    def _own_cpu_s(self) -> float:
+        times = self._process.cpu_times()
+        return times.user + times.system
 
     def foreign_cores(self) -> float | None:
-        sys1 = self._system_busy_s()
-        if self._sys0 is None or sys1 is None:
-            return None
         wall = time.perf_counter() - self._t0
+        busy = self._system_busy_s() - self._sys0
         own = self._own_cpu_s() - self._own0
-        return max(0.0, (sys1 - self._sys0 - own) / wall) if wall > 0 else None
+        return max(0.0, (busy - own) / wall) if wall > 0 else None
 
     def note(self) -> str:
         cores = self.foreign_cores()
@@ -192,42 +178,16 @@ class _CpuProbe:
 
 
 def _action_pool(space: Any, rng: Any, size: int) -> Any:
-    """``size`` random actions for ``space``, generated with one numpy call where possible.
+    """``size`` random actions for a ``Box`` space, uniform in its bounds, made with one numpy call.
 
-    Returns something indexable by step (an ndarray with a leading ``size`` axis, or a list).
-    Box: uniform in [low, high] where both bounds are finite, standard normal clipped to the
-    bounds elsewhere; integer Box, Discrete, MultiDiscrete, MultiBinary: uniform integers.
-    Other spaces (Dict, Tuple, ...) fall back to ``space.sample()`` seeded from ``rng``.
+    Every environment benchmarked here has continuous (Box) actions; any other space is refused.
     """
     import numpy as np
     from gymnasium import spaces
 
-    if isinstance(space, spaces.Box):
-        shape = (size, *space.shape)
-        low = np.broadcast_to(space.low, space.shape)
-        high = np.broadcast_to(space.high, space.shape)
-        if np.issubdtype(space.dtype, np.integer):
-            return rng.integers(low, high, size=shape, endpoint=True).astype(space.dtype)
-        finite = np.isfinite(low) & np.isfinite(high)
-        if finite.all():
-            out = rng.uniform(low, high, size=shape)
-        else:
-            out = np.where(
-                finite,
-                rng.uniform(np.where(finite, low, 0.0), np.where(finite, high, 1.0), size=shape),
-                np.clip(rng.standard_normal(shape), low, high),
-            )
-        return out.astype(space.dtype)
-    if isinstance(space, spaces.Discrete):
-        return (space.start + rng.integers(0, space.n, size=size)).astype(space.dtype)
-    if isinstance(space, spaces.MultiDiscrete):
-        nvec = np.asarray(space.nvec)
-        draw = rng.integers(0, nvec, size=(size, *nvec.shape))
-        return (np.asarray(space.start) + draw).astype(space.dtype)
-    if isinstance(space, spaces.MultiBinary):
-        return rng.integers(0, 2, size=(size, *np.atleast_1d(space.n))).astype(space.dtype)
-    space.seed(int(rng.integers(0, 2**31 - 1)))
-    return [space.sample() for _ in range(size)]
+    if not isinstance(space, spaces.Box) or not (np.isfinite(space.low).all() and np.isfinite(space.high).all()):
+        raise TypeError(f"the benchmark draws actions for bounded Box spaces only, got {space}")
+    return rng.uniform(space.low, space.high, size=(size, *space.shape)).astype(space.dtype)
 
 
 # --------------------------------------------------------------------------------------------
@@ -284,7 +244,7 @@ def measure_parallel_env(
     if action_pool < 1:
         raise ValueError("action_pool must be >= 1")
 
-    probe = _RssProbe()
+    probe = RssProbe()
     env = make_env()
     try:
         env.reset(seed=seed)
@@ -324,7 +284,7 @@ def measure_parallel_env(
         if warmup_s > 0:
             run(clock() + warmup_s, None, record=False)
 
-        cpu = _CpuProbe()
+        cpu = CpuProbe()
         t_start = clock()
         n_steps, n_agent_steps = run(None if steps is not None else t_start + seconds, steps, record=True)
         elapsed = clock() - t_start
@@ -501,7 +461,7 @@ def _bench_vmas(
     warmup_s: float,
     device: str,
 ) -> BenchResult:
-    probe = _RssProbe()
+    probe = RssProbe()
     env = vmas.make_env(
         "simple_spread",
         num_envs=num_envs,
@@ -550,7 +510,7 @@ def _bench_vmas(
 
     if warmup_s > 0:
         run(clock() + warmup_s, None, record=False)
-    cpu = _CpuProbe()
+    cpu = CpuProbe()
     t_start = clock()
     batch_steps = run(None if steps is not None else t_start + seconds, steps, record=True)
     elapsed = clock() - t_start
@@ -763,7 +723,7 @@ def _main(argv: list[str] | None = None) -> int:
     ]
     results: list[BenchResult] = []
     skipped: dict[str, str] = {}
-    probe = _CpuProbe()
+    probe = CpuProbe()
     time.sleep(1.0)
     busy = probe.foreign_cores()
     if busy is not None and busy > 0.1:

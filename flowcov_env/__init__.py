@@ -2,7 +2,8 @@
 
 Importing the package registers the environment in PettingZoo's registry:
 ``pettingzoo.make("parallel", "flowcov/FlowCoverage-v0", scenario="still_water")``, and one id per preset
-(``flowcov/Default-v0``, ``flowcov/StillWater-v0``, ``flowcov/Zuo2016-v0``, ``flowcov/GaussMarkov-v0``),
+(``flowcov/Default-v0``, ``flowcov/StillWater-v0``, ``flowcov/Zuo2016-v0``, ``flowcov/GaussMarkov-v0``,
+``flowcov/StrongCurrent-v0``),
 in both the ``"parallel"`` and the ``"aec"`` registries.
 """
 
@@ -35,6 +36,7 @@ ENV_IDS = {
     "flowcov/StillWater-v0": "still_water",
     "flowcov/Zuo2016-v0": "zuo2016",
     "flowcov/GaussMarkov-v0": "gauss_markov",
+    "flowcov/StrongCurrent-v0": "strong_current",
 }
 
 

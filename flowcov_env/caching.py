@@ -2,7 +2,7 @@
 
 A deterministic current makes the currents at the RK4 stages, w(t) and the warped partition's panels pure
 functions of the time, and every episode visits the same times, so :class:`StepModel` keeps them in one
-:class:`TimeCache` that its :class:`~flowcov_env.fastpath.FastPartition` shares. Keys are tuples whose first
+:class:`TimeCache` that its :class:`~flowcov_env.partition.FastPartition` shares. Keys are tuples whose first
 entry names the kind of value (``("stages", t)``, ``("w", t)``, ``("panels", t, n_panels)``).
 """
 

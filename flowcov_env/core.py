@@ -32,7 +32,6 @@ from numpy.typing import NDArray
 from flowcov_env._numba import HAVE_NUMBA
 from flowcov_env.caching import TimeCache
 from flowcov_env.density import mixture_density, mixture_density_kernel, mixture_density_parallel
-from flowcov_env.fastpath import FastPartition, partition_statistics
 from flowcov_env.observation import (
     ObservationLayout,
     ObservationScales,
@@ -40,7 +39,7 @@ from flowcov_env.observation import (
     build_observations,
     build_observations_compiled,
 )
-from flowcov_env.partition import CellStatistics, Grid
+from flowcov_env.partition import CellStatistics, FastPartition, Grid, partition_statistics
 from flowcov_env.scenarios import ScenarioConfig
 from flowcov_env.vessel import (
     integrate_uniform_kernel,

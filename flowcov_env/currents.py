@@ -1,4 +1,4 @@
-"""Sea currents w(q, t), MODEL.md §2.
+"""Sea currents w(q, t), docs/model.md §2.
 
 Every current is a frozen dataclass of parameters plus an explicit state array, so one object serves a
 single environment (batch shape ``()``) and a batch of environments (batch shape ``(B,)``) alike:
@@ -8,7 +8,7 @@ single environment (batch shape ``()``) and a batch of environments (batch shape
 * ``advance(state, t, dt, rng)`` moves a stochastic state forward by one control period,
 * ``velocity(state, points, t)`` is w at ``points`` of shape ``(*batch, P, 2)`` in m/s,
 * ``displacement(state, t, durations)`` is D(T) = ∫_t^{t+T} w(τ) dτ in m for a spatially uniform
-  current, the drift the flow-warped metric (MODEL §4) needs.
+  current, the drift the flow-warped metric (docs/model.md §4) needs.
 
 Times are in s, velocities in m/s, displacements in m. ``t`` is a scalar or an array of the batch shape
 (copies of a batched environment keep their own clocks).
@@ -48,7 +48,7 @@ class CurrentField(ABC):
     """A spatially uniform current w(t) (the paper's model); subclasses are frozen dataclasses."""
 
     #: True when D(T) = T·w(t) for every trip length T (a steady current, or one the metric holds at its
-    #: present value), so the warped fixed point of MODEL §4 is the frozen-current time itself.
+    #: present value), so the warped fixed point of docs/model.md §4 is the frozen-current time itself.
     mean_is_present: bool = False
 
     #: Width k of the current's state array (0: deterministic, a function of the time alone).
@@ -111,7 +111,7 @@ class FrozenUniformCurrent(CurrentField):
     """A uniform current held at a measured value; its state ``(*batch, 2)`` *is* w in m/s.
 
     One instance serves a batch that each measured a different w (a vessel's own view of the partition,
-    :mod:`baselines.local_cells`): D(T) = T·w, so the warped travel time is the closed form of MODEL §4.
+    :mod:`baselines.local_cells`): D(T) = T·w, so the warped travel time is the closed form of docs/model.md §4.
     """
 
     mean_is_present = True
@@ -136,7 +136,7 @@ class ZeroCurrent(ConstantCurrent):
 
 @dataclass(frozen=True)
 class ExponentialCurrent(CurrentField):
-    """The paper's deterministic forms, per component: w(t) = c + a·e^{−b·t} + s·t (MODEL §2).
+    """The paper's deterministic forms, per component: w(t) = c + a·e^{−b·t} + s·t (docs/model.md §2).
 
     Fig. 2 is c = 0, a = (−0.6, −0.4), b = (1, 1), s = (0.3, 0.6); §5 is c = (1, 1), a = (0.2, 0.3),
     b = (0.6, 0.4), s = 0. The paper gives no units; here w is in m/s and t in s, divided by
@@ -337,8 +337,8 @@ def _reflect_into(values: FloatArray, low: float, high: float) -> FloatArray:
     return low + np.where(folded > width, 2.0 * width - folded, folded)
 
 
-#: The current of the paper's Fig. 2, t in s (MODEL §2).
+#: The current of the paper's Fig. 2, t in s (docs/model.md §2).
 FIG2_CURRENT = ExponentialCurrent(offset=(0.0, 0.0), amplitude=(-0.6, -0.4), decay_rate=(1.0, 1.0), slope=(0.3, 0.6))
 
-#: The current of the paper's §5, w(t) = [1 + 0.2e^{−0.6t}, 1 + 0.3e^{−0.4t}] m/s, t in s (MODEL §2).
+#: The current of the paper's §5, w(t) = [1 + 0.2e^{−0.6t}, 1 + 0.3e^{−0.4t}] m/s, t in s (docs/model.md §2).
 ZUO2016_CURRENT = ExponentialCurrent(offset=(1.0, 1.0), amplitude=(0.2, 0.3), decay_rate=(0.6, 0.4), slope=(0.0, 0.0))

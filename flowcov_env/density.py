@@ -1,4 +1,4 @@
-"""The density of interest φ(q) = K(q)ᵀa, a Gaussian mixture, (11) and MODEL.md §1.
+"""The density of interest φ(q) = K(q)ᵀa, a Gaussian mixture, (11) and docs/model.md §1.
 
 K_j(q) = exp(−‖q − μ_j‖² / (2σ_j²)) / (σ_j √(2π)), the paper's normalisation (one-dimensional, kept as
 printed so the §5 numbers mean what they say). Lengths are in m; φ is in (mass units)/m² per unit of
@@ -20,7 +20,7 @@ FloatArray = NDArray[np.float64]
 
 __all__ = ["DensityConfig", "ZUO2016_SIGMAS_KM", "gaussian_kernels", "mixture_density", "grid_centres"]
 
-#: σ_j of the §5 preset, in km on the paper's 10 km × 10 km region (MODEL §1).
+#: σ_j of the §5 preset, in km on the paper's 10 km × 10 km region (docs/model.md §1).
 ZUO2016_SIGMAS_KM = (2.0, 2.3, 2.4, 2.6, 3.6, 2.9, 2.6, 1.5, 3.0)
 
 

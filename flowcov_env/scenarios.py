@@ -24,7 +24,7 @@ from flowcov_env.currents import (
     ZeroCurrent,
 )
 from flowcov_env.density import DensityConfig
-from flowcov_env.metric import MetricConfig
+from flowcov_env.partition import MetricConfig
 from flowcov_env.validation import require_finite
 from flowcov_env.vessel import ASV_10M, CYBERSHIP2, VesselParams
 

@@ -1,4 +1,4 @@
-"""The under-actuated 3-DOF surface vessel: kinematics (2) and dynamics (3) of MODEL.md §3.
+"""The under-actuated 3-DOF surface vessel: kinematics (2) and dynamics (3) of docs/model.md §3.
 
 State, per vessel, as arrays with any leading batch axes ``(..., n_vessels, 3)``:
 
@@ -123,7 +123,7 @@ class VesselParams:
 
 
 #: CyberShip II (a 1:70 supply-ship model, 1.255 m, 23.8 kg), the linear-damping model as quoted in
-#: MODEL.md §3 and the under-actuated control literature it cites; thrust and torque bounds chosen so the
+#: docs/model.md §3 and the under-actuated control literature it cites; thrust and torque bounds chosen so the
 #: full-thrust speed is 1.39 m/s and the full-torque yaw rate 0.79 rad/s.
 CYBERSHIP2 = VesselParams(
     m_u=25.8,
@@ -135,7 +135,7 @@ CYBERSHIP2 = VesselParams(
     thrust_max=1.0,
     torque_max=1.5,
     length=1.255,
-    source="CyberShip II linear model (MODEL.md §3), actuator bounds set by flowcov_env",
+    source="CyberShip II linear model (docs/model.md §3), actuator bounds set by flowcov_env",
 )
 
 #: CyberShip II Froude-scaled by λ = 8 to a 10 m survey ASV: 3.9 m/s at full thrust.
@@ -154,7 +154,7 @@ def body_rates(u, v, r, tau_u, tau_r, m_u, m_v, m_r, d_u, d_v, d_r):
     """ν̇ = (u̇, v̇, ṙ) from the dynamics (3), with m_uv = m_u − m_v, component by component.
 
     Written once for numpy arrays and scalars alike: the numpy functions below and the compiled
-    integrator (:mod:`flowcov_env.kernels`) both call it.
+    integrator (:func:`integrate_uniform_kernel`, below) both call it.
     """
     u_dot = (tau_u + m_v * v * r - d_u * u) / m_u
     v_dot = (-m_u * u * r - d_v * v) / m_v

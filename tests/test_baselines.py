@@ -17,8 +17,7 @@ from baselines.policy import Policy
 from flowcov_env import FlowCoverageEnv
 from flowcov_env.currents import ConstantCurrent, ZeroCurrent
 from flowcov_env.density import DensityConfig, gaussian_kernels, mixture_density
-from flowcov_env.metric import MetricConfig
-from flowcov_env.partition import Grid
+from flowcov_env.partition import Grid, MetricConfig
 from flowcov_env.vessel import CYBERSHIP2, rk4_substep
 
 REGION = (0.0, 60.0, 0.0, 60.0)
@@ -209,7 +208,7 @@ def test_lloyd_reaches_a_cvt_on_a_uniform_density():
 
 
 def test_best_cvt_on_the_paper_density_matches_the_model_reference():
-    """MODEL §8: a = 1, Euclidean, Q in km: Lloyd's CVTs have H ≈ 75.7–76.8 (here on a coarse 32² grid)."""
+    """docs/model.md §8: a = 1, Euclidean, Q in km: Lloyd's CVTs have H ≈ 75.7–76.8 (here on a coarse 32² grid)."""
     env = FlowCoverageEnv(scenario="still_water", region=(0.0, 10.0, 0.0, 10.0), grid_cells=32)
     env.reset(seed=0)
     result = best_cvt(
@@ -253,8 +252,7 @@ def test_local_views_from_the_kernel_equal_the_numpy_reference(kind):
     travel_cost + cell_statistics with the current frozen at the measured values.
     """
     from flowcov_env.currents import FrozenUniformCurrent
-    from flowcov_env.metric import travel_cost
-    from flowcov_env.partition import cell_statistics
+    from flowcov_env.partition import cell_statistics, travel_cost
 
     grid = Grid(REGION, 48, 48)
     rng = np.random.default_rng(5)

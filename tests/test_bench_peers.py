@@ -20,15 +20,11 @@ class ToyParallelEnv(ParallelEnv):
 
     metadata: ClassVar[dict] = {"name": "toy_v0"}
 
-    def __init__(self, n_agents: int = 3, episode_len: int = 7, discrete: bool = False):
+    def __init__(self, n_agents: int = 3, episode_len: int = 7):
         self.possible_agents = [f"a{i}" for i in range(n_agents)]
         self.agents: list[str] = []
         self.episode_len = episode_len
-        self._act = (
-            {a: spaces.Discrete(4, start=1) for a in self.possible_agents}
-            if discrete
-            else {a: spaces.Box(-2.0, 3.0, (2,), np.float32) for a in self.possible_agents}
-        )
+        self._act = {a: spaces.Box(-2.0, 3.0, (2,), np.float32) for a in self.possible_agents}
         self._obs = spaces.Box(-np.inf, np.inf, (1,), np.float32)
         self.n_resets = 0
         self.n_steps = 0
@@ -69,12 +65,11 @@ def _finite_positive(x: float) -> bool:
     return math.isfinite(x) and x > 0
 
 
-@pytest.mark.parametrize("discrete", [False, True])
-def test_measure_parallel_env_fixed_steps(discrete):
+def test_measure_parallel_env_fixed_steps():
     envs: list[ToyParallelEnv] = []
 
     def make():
-        envs.append(ToyParallelEnv(n_agents=3, episode_len=7, discrete=discrete))
+        envs.append(ToyParallelEnv(n_agents=3, episode_len=7))
         return envs[-1]
 
     res = measure_parallel_env(make, seed=1, name="toy", steps=70, warmup_s=0.0)
@@ -104,23 +99,13 @@ def test_measure_parallel_env_time_budget_and_reset_top_up():
     assert _finite_positive(res.reset_ms)
 
 
-@pytest.mark.parametrize(
-    "space",
-    [
-        spaces.Box(0.0, 1.0, (5,), np.float32),
-        spaces.Box(-np.inf, np.inf, (3,), np.float64),
-        spaces.Box(np.array([0.0, -np.inf], np.float32), np.array([1.0, 0.0], np.float32), dtype=np.float32),
-        spaces.Box(-3, 3, (2,), np.int64),
-        spaces.Discrete(5, start=-2),
-        spaces.MultiDiscrete([3, 4]),
-        spaces.MultiBinary(4),
-        spaces.Dict({"x": spaces.Discrete(2)}),
-    ],
-)
-def test_action_pool_stays_in_space(space):
+def test_action_pool_stays_in_the_space_and_refuses_others():
+    space = spaces.Box(np.array([0.0, -2.0], np.float32), np.array([1.0, 0.0], np.float32), dtype=np.float32)
     pool = peers._action_pool(space, np.random.default_rng(0), 64)
-    assert len(pool) == 64
-    assert all(space.contains(pool[i]) for i in range(64))
+    assert pool.shape == (64, 2) and all(space.contains(p) for p in pool)
+    for other in (spaces.Discrete(5), spaces.Box(-np.inf, np.inf, (3,), np.float64)):
+        with pytest.raises(TypeError, match="Box"):
+            peers._action_pool(other, np.random.default_rng(0), 4)
 
 
 @pytest.mark.parametrize(

@@ -17,8 +17,7 @@ from flowcov_env.currents import (
     ZeroCurrent,
 )
 from flowcov_env.density import DensityConfig, mixture_density
-from flowcov_env.metric import MetricConfig, travel_cost, travel_time, warped_travel_time
-from flowcov_env.partition import Grid, cell_statistics
+from flowcov_env.partition import Grid, MetricConfig, cell_statistics, travel_cost, travel_time, warped_travel_time
 from flowcov_env.vessel import CYBERSHIP2, rk4_substep
 
 NO_STATE = np.zeros((0,))
@@ -139,7 +138,7 @@ def test_fixed_point_travel_time_against_a_brute_force_root(current):
 
 @pytest.mark.parametrize("iterations", [1, 3])
 def test_a_drifted_disc_that_leaves_out_a_vessel_certifies_it_arrives_later(iterations):
-    """The pruning lemma of :mod:`flowcov_env.kernels`: if ‖q − p_j − D(τ)‖ > U·τ at τ = T_i + ε, where
+    """The pruning lemma of :mod:`flowcov_env.partition.kernels`: if ‖q − p_j − D(τ)‖ > U·τ at τ = T_i + ε, where
     ε = L^k·(hi − lo) bounds the error of j's k-th iterate (L = hi·sup‖m′‖/(U − sup‖m‖), [lo, hi] holding
     j's iterates and its exact time), then j's k-th iterate exceeds T_i. Random pairs, reference iterates.
     """

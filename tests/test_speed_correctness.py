@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from flowcov_env import core, kernels, parallel_env
+from flowcov_env import core, parallel_env
 from flowcov_env._numba import HAVE_NUMBA
 from flowcov_env.core import StepModel
 from flowcov_env.currents import (
@@ -19,10 +19,16 @@ from flowcov_env.currents import (
     ZeroCurrent,
 )
 from flowcov_env.density import mixture_density, mixture_density_kernel
-from flowcov_env.fastpath import FastPartition, partition_statistics
-from flowcov_env.metric import MetricConfig, travel_cost
 from flowcov_env.observation import build_observations, build_observations_compiled
-from flowcov_env.partition import Grid, cell_statistics
+from flowcov_env.partition import (
+    FastPartition,
+    Grid,
+    MetricConfig,
+    cell_statistics,
+    kernels,
+    partition_statistics,
+    travel_cost,
+)
 from flowcov_env.scenarios import SCENARIOS, make_scenario
 
 pytestmark = pytest.mark.skipif(not HAVE_NUMBA, reason="numba not available (or FLOWCOV_NUMBA=0)")

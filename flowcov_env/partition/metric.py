@@ -1,4 +1,4 @@
-"""Travel cost from a vessel to a point: Euclidean, or the flow-warped c′ = U·T of MODEL.md §4, (8).
+"""Travel cost from a vessel to a point: Euclidean, or the flow-warped c′ = U·T of docs/model.md §4, (8).
 
 A vessel at p that heads straight for q at through-water speed U while a uniform current drifts it by
 D(T) = ∫_t^{t+T} w dτ arrives when ‖(q − p) − D(T)‖ = U·T. For a constant w this is the quadratic
@@ -75,7 +75,7 @@ def warped_travel_time(
     speed: float,
     iterations: int,
 ) -> FloatArray:
-    """T solving ‖d − D(T)‖ = U·T for a uniform time-varying current, by the fixed point of MODEL §4.
+    """T solving ‖d − D(T)‖ = U·T for a uniform time-varying current, by the fixed point of docs/model.md §4.
 
     ``offset`` is (*batch, ..., 2) with the current's batch shape leading; returns (*batch, ...) s.
     """

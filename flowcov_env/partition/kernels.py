@@ -1,9 +1,10 @@
-"""Compiled kernels (numba) of the partition and the vessel integrator; numpy references elsewhere.
+"""Compiled kernels (numba) of the partition; the numpy references are beside them in this package.
 
-Nothing here is public: :mod:`flowcov_env.fastpath` prepares the inputs and calls these, and falls back
-to the numpy reference implementations (:func:`flowcov_env.metric.travel_cost`,
-:func:`flowcov_env.partition.cell_statistics`, :func:`flowcov_env.vessel.rk4_substep`) where a kernel
-does not apply. Every kernel takes a leading batch axis ``B`` (copies of an environment); the ``*_serial``
+:mod:`flowcov_env.partition.fast` prepares the inputs and calls these, and falls back to the numpy
+references (:func:`flowcov_env.partition.travel_cost`, :func:`flowcov_env.partition.cell_statistics`)
+where a kernel does not apply; the public entry is :func:`flowcov_env.partition.partition_statistics`.
+The vessel integrator's kernel lives with the physics it integrates, in :mod:`flowcov_env.vessel`. Every
+kernel takes a leading batch axis ``B`` (copies of an environment); the ``*_serial``
 and ``*_parallel`` entry points differ only in looping over the copies with ``range`` or ``prange``.
 
 The warped partition kernel (:func:`partition_serial`) computes, in one pass over the grid, what
@@ -45,13 +46,13 @@ polynomials and quadratic; the square root and the division are about 3 ms of it
 per tile costs 1–3 ms a call, which is why a per-point guess of the owner, though it cuts the failed tests
 from 22 % to 3 %, is slower (the README lists what was measured).
 
-For the Euclidean metric, :class:`flowcov_env.fastpath.FastPartition` calls :func:`euclidean_serial` (a
+For the Euclidean metric, :class:`flowcov_env.partition.fast.FastPartition` calls :func:`euclidean_serial` (a
 brute-force pass point by point, cheaper than tiles at these sizes) instead.
 
 The mean current m(τ) enters the kernel as polynomial panels (degree PANEL_COEFFS − 1 in the local
 variable s ∈ [−1, 1]); panel j covers τ ∈ [jΔ, (j + 2)Δ], so every tile whose iterates span less than Δ
 evaluates them with one panel's coefficients held in registers (a vectorisable loop); other tiles pick a
-panel per point. :mod:`flowcov_env.fastpath` fits the panels to the current's exact displacement and
+panel per point. :mod:`flowcov_env.partition.fast` fits the panels to the current's exact displacement and
 checks the fit at twice as many points; a kernel that needs a panel outside the table, or a failed one,
 reports it in ``status`` and the caller recomputes that copy with the numpy reference.
 """
@@ -88,8 +89,10 @@ STATUS_PANEL_RANGE = 4
 
 
 @njit(inline="always")
-def _travel_time(dx, dy, dd, wx, wy, speed_sq):
-    """The reference :func:`flowcov_env.metric.travel_time`, one offset, branch-free."""
+def straight_travel_time(dx, dy, dd, wx, wy, speed_sq):
+    """The frozen-current travel time T of docs/model.md §4 for one offset (d, ‖d‖²), branch-free; the compiled
+    form of :func:`flowcov_env.partition.metric.travel_time`.
+    """
     dw = dx * wx + dy * wy
     ww = wx * wx + wy * wy
     disc = dw * dw + (speed_sq - ww) * dd
@@ -102,7 +105,8 @@ def _travel_time(dx, dy, dd, wx, wy, speed_sq):
 
 
 @njit(inline="always")
-def _horner(c0, c1, c2, c3, c4, c5, s):
+def horner(c0, c1, c2, c3, c4, c5, s):
+    """The degree-5 polynomial c0 + c1·s + … + c5·s⁵ (a panel of the fitted mean current)."""
     return ((((c5 * s + c4) * s + c3) * s + c2) * s + c1) * s + c0
 
 
@@ -171,7 +175,7 @@ def _band_row(t0_hi, band_up, n_panels, inv_delta):
 
 @njit(fastmath={"contract"}, inline="always")
 def _iterate(gx, gy, gt, m, w0x, w0y, speed_sq, iterations, lo, hi, panels, panel_ok, b, n_panels, delta):
-    """The fixed-point iterations of :func:`flowcov_env.metric.warped_travel_time` on m offsets (gx, gy)
+    """The fixed-point iterations of :func:`flowcov_env.partition.metric.warped_travel_time` on m offsets (gx, gy)
     whose frozen-current times are in gt (overwritten by the final times); returns status bits.
 
     When every iterate lies in [lo, hi] inside one panel, that panel's coefficients stay in registers over
@@ -194,9 +198,9 @@ def _iterate(gx, gy, gt, m, w0x, w0y, speed_sq, iterations, lo, hi, panels, pane
                 dx = gx[q]
                 dy = gy[q]
                 u = (gt[q] - centre) * inv_half
-                mx = _horner(cx0, cx1, cx2, cx3, cx4, cx5, u)
-                my = _horner(cy0, cy1, cy2, cy3, cy4, cy5, u)
-                gt[q] = _travel_time(dx, dy, dx * dx + dy * dy, mx, my, speed_sq)
+                mx = horner(cx0, cx1, cx2, cx3, cx4, cx5, u)
+                my = horner(cy0, cy1, cy2, cy3, cy4, cy5, u)
+                gt[q] = straight_travel_time(dx, dy, dx * dx + dy * dy, mx, my, speed_sq)
         # every iterate lies in [lo, hi] by the bounds (finite: the tile is pruned only when U beats the
         # current); the final times are checked as a safety net
         for q in range(m):
@@ -221,18 +225,18 @@ def _iterate(gx, gy, gt, m, w0x, w0y, speed_sq, iterations, lo, hi, panels, pane
                         flags |= STATUS_BAD_PANEL
                     mx = fitted_x
                     my = fitted_y
-            gt[q] = _travel_time(dx, dy, dx * dx + dy * dy, mx, my, speed_sq)
+            gt[q] = straight_travel_time(dx, dy, dx * dx + dy * dy, mx, my, speed_sq)
     return flags
 
 
 @njit(fastmath={"contract"}, inline="always")
 def _final_times(gx, gy, gt, m, w0x, w0y, speed_sq, iterations, lo, hi, panels, panel_ok, b, n_panels, delta):
-    """The reference's final times (:func:`flowcov_env.metric.warped_travel_time`) at m offsets (gx, gy)
+    """The reference's final times (:func:`flowcov_env.partition.metric.warped_travel_time`) at m offsets (gx, gy)
     into gt: the frozen-current time T₀, then the fixed-point iterations (:func:`_iterate`); returns status
     bits.
     """
     for q in range(m):
-        gt[q] = _travel_time(gx[q], gy[q], gx[q] * gx[q] + gy[q] * gy[q], w0x, w0y, speed_sq)
+        gt[q] = straight_travel_time(gx[q], gy[q], gx[q] * gx[q] + gy[q] * gy[q], w0x, w0y, speed_sq)
     if iterations == 0:
         return 0
     return _iterate(gx, gy, gt, m, w0x, w0y, speed_sq, iterations, lo, hi, panels, panel_ok, b, n_panels, delta)
@@ -262,7 +266,7 @@ def _panel_mean(tau, panels, b, n_panels, delta):
         return 0.0, 0.0, -1
     s = (tau - (jj + 1) * delta) / delta
     cx0, cx1, cx2, cx3, cx4, cx5, cy0, cy1, cy2, cy3, cy4, cy5 = _panel_coefficients(panels, b, jj)
-    return _horner(cx0, cx1, cx2, cx3, cx4, cx5, s), _horner(cy0, cy1, cy2, cy3, cy4, cy5, s), jj
+    return horner(cx0, cx1, cx2, cx3, cx4, cx5, s), horner(cy0, cy1, cy2, cy3, cy4, cy5, s), jj
 
 
 @njit(fastmath={"contract"}, inline="always")
@@ -281,8 +285,8 @@ def _drifted_discs(
         cx0, cx1, cx2, cx3, cx4, cx5, cy0, cy1, cy2, cy3, cy4, cy5 = _panel_coefficients(panels, b, j)
         for k in range(size):
             u = (tau[k] - centre) * inv_half
-            centre_x[k] = tile_x[k0 + k] - tau[k] * _horner(cx0, cx1, cx2, cx3, cx4, cx5, u)
-            centre_y[k] = tile_y[k0 + k] - tau[k] * _horner(cy0, cy1, cy2, cy3, cy4, cy5, u)
+            centre_x[k] = tile_x[k0 + k] - tau[k] * horner(cx0, cx1, cx2, cx3, cx4, cx5, u)
+            centre_y[k] = tile_y[k0 + k] - tau[k] * horner(cy0, cy1, cy2, cy3, cy4, cy5, u)
             radius_sq[k] = speed_sq * tau[k] * tau[k] * (1.0 + CERTIFY_MARGIN)
         return True
     for k in range(size):

@@ -1,4 +1,4 @@
-"""The fast partition: tiles, mean-current panels and the call into :mod:`flowcov_env.kernels`.
+"""The fast partition: tiles, mean-current panels and the call into :mod:`flowcov_env.partition.kernels`.
 
 :func:`partition_statistics` returns the same :class:`~flowcov_env.partition.CellStatistics` as
 ``cell_statistics(travel_cost(...), ...)`` (the numpy reference, which it falls back to where the kernel
@@ -20,12 +20,12 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from flowcov_env import kernels
 from flowcov_env._numba import HAVE_NUMBA
 from flowcov_env.caching import TimeCache
 from flowcov_env.currents import CurrentField
-from flowcov_env.metric import MetricConfig, travel_cost
-from flowcov_env.partition import CellStatistics, Grid, cell_statistics
+from flowcov_env.partition import kernels
+from flowcov_env.partition.cells import CellStatistics, Grid, cell_statistics
+from flowcov_env.partition.metric import MetricConfig, travel_cost
 
 FloatArray = NDArray[np.float64]
 

@@ -1,7 +1,7 @@
-"""Partition of Q among the vessels and the coverage cost H(P) on a regular grid, MODEL.md §4.
+"""Partition of Q among the vessels and the coverage cost H(P) on a regular grid, docs/model.md §4.
 
 Integrals are midpoint sums over a ``cells_x × cells_y`` grid. Given the travel costs f(p_i, q) of every
-vessel to every grid point (:func:`flowcov_env.metric.travel_cost`), each point goes to the vessel of
+vessel to every grid point (:func:`flowcov_env.partition.metric.travel_cost`), each point goes to the vessel of
 least cost ((5) or the warped (10)); a point no vessel can reach gets label −1 and is left out of every
 cell. Masses and centroids are (6) with the true φ, or (17) with per-vessel estimates φ̂_i, and
 H(P) = Σ_i ∫_{W_i} f(p_i, q) φ(q) dq is (4). All functions take any leading batch axes.
