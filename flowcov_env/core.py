@@ -69,6 +69,7 @@ __all__ = [
     "waypoint_targets",
     "waypoint_setpoints",
     "current_at_vessels",
+    "costs_without_each",
 ]
 
 #: |u| or |v| beyond this multiple of the full-thrust speed is a numerical blow-up, not physics.
@@ -394,12 +395,15 @@ def rewards(
     cell_costs: FloatArray,
     positions: FloatArray,
     cost_reference: FloatArray,
+    costs_without: FloatArray | None = None,
 ) -> FloatArray:
     """Per-vessel rewards (B, n) of the scenario's reward mode (env docstring, Rewards).
 
     Args:
         cost, previous_cost: (B,) H now and one decision ago; cell_costs (B, n); positions (B, n, 2);
             cost_reference: (B,) H_ref.
+        costs_without: (B, n) H of the fleet without each vessel (:func:`costs_without_each`), for
+            ``reward="difference"``.
     """
     config, n = model.config, model.config.n_vessels
     href = cost_reference[:, None]
@@ -407,12 +411,56 @@ def rewards(
         values = np.broadcast_to(-cost[:, None] / href, cell_costs.shape)
     elif config.reward == "improvement":
         values = np.broadcast_to((previous_cost[:, None] - cost[:, None]) / href, cell_costs.shape)
+    elif config.reward == "difference":
+        values = (costs_without - cost[:, None]) / href
     else:
         values = -n * cell_costs / href
     outside = distance_outside(model, positions) / math.sqrt(model.area / n)
     if config.boundary_penalty_shape == "saturating":
         outside = np.tanh(outside)
     return values - config.boundary_penalty * outside
+
+
+def costs_without_each(
+    model: StepModel,
+    positions: FloatArray,
+    density_grid: FloatArray,
+    current_state: FloatArray,
+    t: FloatArray,
+    parallel: bool = False,
+) -> FloatArray:
+    """H of each copy's fleet with vessel i taken out, (B, n): the other n − 1 vessels partition Q alone.
+
+    H_{−i} − H is vessel i's marginal contribution (the difference reward): it depends on vessel i's action
+    exactly as −H does, while the other vessels' share of the noise largely cancels.
+    """
+    batch, n = positions.shape[:2]
+    keep = ~np.eye(n, dtype=bool)
+    reduced = positions[:, None, :, :].repeat(n, axis=1)[:, keep].reshape(batch * n, n - 1, 2)
+    repeat = np.repeat(np.arange(batch), n)
+    stats = _partition_of(model, n - 1)(reduced, density_grid[repeat], current_state[repeat], t[repeat], parallel)
+    return stats.total_cost.reshape(batch, n)
+
+
+def _partition_of(model: StepModel, n_vessels: int):
+    """The scenario's partition for fleets of ``n_vessels`` (sharing the model's cache), made once."""
+    key = ("partition of", n_vessels)
+    engine = model.cache.get(key)
+    if engine is None:
+        config = model.config
+        if model.use_kernels:
+            engine = FastPartition(
+                model.grid, n_vessels, config.metric, config.current, model.speed_bound, cache=model.cache
+            )
+        else:
+
+            def engine(positions, density, current_state, t, parallel=False):
+                return partition_statistics(
+                    model.grid, positions, density, config.metric, config.current, current_state, t, use_kernel=False
+                )
+
+        model.cache.put(key, engine)
+    return engine
 
 
 def observation_scales(model: StepModel, density_peak: float | FloatArray) -> ObservationScales:

@@ -79,7 +79,10 @@ With H_ref = M_Q·|Q|/n (M_Q = ∫_Q φ, |Q| the area; a centroidal Voronoi conf
 has H ≈ 0.16·H_ref), every vessel gets, by `reward`:
 * `"team"` (default): -H(P)/H_ref, the same for all;
 * `"improvement"`: (H(t-1) - H(t))/H_ref, the same for all;
-* `"local"`: -n·H_i/H_ref with H_i the vessel's own cell cost (the mean over vessels is the team reward).
+* `"local"`: -n·H_i/H_ref with H_i the vessel's own cell cost (the mean over vessels is the team reward);
+* `"difference"`: (H_{-i} - H)/H_ref, vessel i's marginal contribution (H_{-i} the cost of the fleet without
+  it, n more partitions per step): it changes with vessel i's action exactly as -H does, while most of the
+  other vessels' noise cancels; a credit-assignment aid for learners, > 0 for every vessel.
 A vessel outside Q also loses `boundary_penalty`·d/√(|Q|/n) per step, d its distance outside Q
 (`boundary_penalty_shape="linear"`), or `boundary_penalty`·tanh(d/√(|Q|/n)), never more than
 `boundary_penalty` (`"saturating"`). The reward of a step is its **end value**: in waypoint mode H at the

@@ -30,12 +30,15 @@ from flowcov_env.vessel import ASV_10M, CYBERSHIP2, VesselParams
 
 __all__ = ["ScenarioConfig", "WaypointConfig", "SCENARIOS", "make_scenario", "CURRENT_KINDS", "ACTION_MODES"]
 
+#: How the reward is made from the cost (env docstring, Rewards).
+REWARD_MODES = ("team", "improvement", "local", "difference")
+
 #: What an action means (env docstring, Action Space).
 ACTION_MODES = ("thrust", "velocity", "waypoint")
 
 ActionMode = Literal["thrust", "velocity", "waypoint"]
 PenaltyShape = Literal["linear", "saturating"]
-RewardMode = Literal["team", "improvement", "local"]
+RewardMode = Literal["team", "improvement", "local", "difference"]
 FailureMode = Literal["raise", "truncate"]
 
 #: Current classes a scenario may name by string in an override (``current={"kind": "constant", ...}``).
@@ -106,7 +109,7 @@ class ScenarioConfig:
         speed_setpoint_max: u* at action 1 in velocity mode, m/s (the range is [−u*/4, u*]).
         yaw_rate_setpoint_max: |r*| at action ±1 in velocity mode, rad/s.
         tracking_gain: bandwidth of the velocity inner loop, 1/s.
-        reward: ``"team"``, ``"improvement"`` or ``"local"`` (env docstring, Rewards).
+        reward: ``"team"``, ``"improvement"``, ``"local"`` or ``"difference"`` (env docstring, Rewards).
         boundary_penalty: reward lost per vessel per decision per (distance outside Q / √(|Q|/n)).
         boundary_penalty_shape: ``"linear"`` in that distance, or ``"saturating"``: boundary_penalty·tanh(it),
             never more than ``boundary_penalty`` per vessel and decision.
@@ -180,7 +183,7 @@ class ScenarioConfig:
         require(self.speed_setpoint_max > 0, "speed_setpoint_max", "must be > 0 m/s")
         require(self.yaw_rate_setpoint_max > 0, "yaw_rate_setpoint_max", "must be > 0 rad/s")
         require(self.tracking_gain > 0, "tracking_gain", "must be > 0 1/s")
-        require(self.reward in ("team", "improvement", "local"), "reward", "must be 'team', 'improvement' or 'local'")
+        require(self.reward in REWARD_MODES, "reward", f"must be one of {REWARD_MODES}")
         require(math.isfinite(self.boundary_penalty) and self.boundary_penalty >= 0, "boundary_penalty", "must be ≥ 0")
         require(
             self.boundary_penalty_shape in ("linear", "saturating"),

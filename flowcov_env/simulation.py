@@ -210,7 +210,12 @@ class Simulation:
         self.current_state, self.time, self.cycle, self.targets = current_state, time, cycle, targets
         stats = self.partition()
         cost = stats.total_cost
-        rewards = core.rewards(model, cost, self.previous_cost, stats.cell_costs, eta[..., :2], self.cost_reference)
+        without = None
+        if config.reward == "difference":
+            without = core.costs_without_each(model, eta[..., :2], self.density, current_state, time, self.parallel)
+        rewards = core.rewards(
+            model, cost, self.previous_cost, stats.cell_costs, eta[..., :2], self.cost_reference, without
+        )
         rewards = np.where(failed[:, None], 0.0, rewards)
         self.stats, self.previous_cost = stats, cost
         ended = (self.cycle >= config.max_cycles) | failed

@@ -154,3 +154,22 @@ def test_non_real_actions_are_refused_naming_the_agent():
         batched.step(np.zeros((2, 8, 2), dtype=complex))
     with pytest.raises(ValueError, match="num_envs"):
         BatchedFlowCoverageEnv(True)
+
+
+@pytest.mark.parametrize("scenario", ["still_water", "default"])
+def test_the_difference_reward_is_each_vessels_marginal_cost(scenario):
+    """r_i = (H_{−i} − H)/H_ref, H_{−i} the cost of the fleet without vessel i, against the numpy reference."""
+    from flowcov_env.partition import partition_statistics
+
+    env = parallel_env(scenario=scenario, reward="difference", boundary_penalty=0.0, **SMALL)
+    env.reset(seed=6)
+    _, rewards, _, _, infos = env.step({a: np.full(2, 0.3) for a in env.agents})
+    simulation = env.simulation
+    positions = simulation.eta[0, :, :2]
+    for i, agent in enumerate(env.agents):
+        others = np.delete(positions, i, axis=0)[None]
+        without = partition_statistics(env.grid, others, simulation.density, env.config.metric, env.config.current,
+                                       simulation.current_state, simulation.time, use_kernel=False).total_cost[0]
+        expected = (without - infos[agent]["coverage_cost"]) / env.cost_reference
+        assert rewards[agent] == pytest.approx(expected, rel=1e-9, abs=1e-12)
+        assert rewards[agent] > 0.0  # a vessel always helps
