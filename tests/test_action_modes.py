@@ -168,8 +168,16 @@ def test_the_difference_reward_is_each_vessels_marginal_cost(scenario):
     positions = simulation.eta[0, :, :2]
     for i, agent in enumerate(env.agents):
         others = np.delete(positions, i, axis=0)[None]
-        without = partition_statistics(env.grid, others, simulation.density, env.config.metric, env.config.current,
-                                       simulation.current_state, simulation.time, use_kernel=False).total_cost[0]
+        without = partition_statistics(
+            env.grid,
+            others,
+            simulation.density,
+            env.config.metric,
+            env.config.current,
+            simulation.current_state,
+            simulation.time,
+            use_kernel=False,
+        ).total_cost[0]
         expected = (without - infos[agent]["coverage_cost"]) / env.cost_reference
         assert rewards[agent] == pytest.approx(expected, rel=1e-9, abs=1e-12)
         assert rewards[agent] > 0.0  # a vessel always helps

@@ -269,3 +269,97 @@ def test_configuration_is_plain_data_and_safe() -> None:
             hyper = train.load_hyperparams(algo, scenario)
             assert hyper["env_kwargs"]["action_mode"] == "waypoint"
             train.validate_hyperparams(algo, hyper)
+
+
+@pytest.mark.parametrize("critic", ["local", "state"])
+def test_plain_torch_ppo_trains_through_the_env_interface(tmp_path: Path, critic: str) -> None:
+    from training import torch_ppo
+
+    run_dir = torch_ppo.main(
+        [
+            "--scenario",
+            "still_water",
+            "--total-steps",
+            "256",
+            "--num-envs",
+            "2",
+            "--num-steps",
+            "8",
+            "--update-epochs",
+            "2",
+            "--critic",
+            critic,
+            "--out",
+            str(tmp_path),
+            "--env-kwargs",
+            "grid_cells=16",
+            "max_cycles=20",
+            "waypoint={hold: 5}",
+        ]
+    )
+    rows = (run_dir / "progress.csv").read_text().strip().splitlines()
+    assert rows[0].startswith("update,agent_steps") and len(rows) == 1 + 2  # 256 agent-steps = 2 updates of 128
+    assert rows[-1].split(",")[4] != ""  # episodes ended within the rollouts: their final H/H_ref is logged
+    policy = torch_ppo.TorchPolicy.load(run_dir)
+    assert policy.env_overrides["action_mode"] == "waypoint"
+    env = parallel_env(scenario="still_water", **{**policy.env_overrides, "grid_cells": 16, "max_cycles": 20})
+    observations, _ = env.reset(seed=0)
+    actions = policy.act(observations)
+    assert set(actions) == set(env.agents) and all(np.all(np.abs(a) <= 1) for a in actions.values())
+    if critic == "state":
+        out = compare.main(
+            [
+                str(run_dir),
+                "--scenario",
+                "still_water",
+                "--seeds",
+                "0",
+                "--env-kwargs",
+                "grid_cells=16",
+                "max_cycles=20",
+                "--baselines",
+                "drift",
+                "--out",
+                str(tmp_path / "cmp"),
+                "--no-gif",
+                "--reference-samples",
+                "2",
+                "--restarts",
+                "2",
+                "--iterations",
+                "10",
+                "--no-progress",
+            ]
+        )
+        assert "| torch_ppo still_water_1 |" in (out / "results.md").read_text()
+    with pytest.raises(ValueError, match="critic"):
+        torch_ppo.train(torch_ppo.Arguments(critic="global", out=str(tmp_path)))
+
+
+def test_score_policies_takes_any_callable(tmp_path: Path) -> None:
+    from baselines.evaluate import score_policies
+    from baselines.policy import ArrayPolicy
+
+    hold = {"action_mode": "waypoint", "waypoint": {"hold": 5.0}}
+    evaluation = score_policies(
+        {"zeros": lambda obs: {a: np.zeros(2) for a in obs}, "batched": ArrayPolicy(lambda x: 0.1 * x[:, :2])},
+        scenario="still_water",
+        seeds=[3],
+        out=tmp_path,
+        baselines=["drift"],
+        overrides={"grid_cells": 16, "max_cycles": 20},
+        env_overrides={"batched": hold},
+        reference_samples=2,
+        restarts=2,
+        iterations=10,
+        progress=False,
+        workers=1,
+    )
+    names = [row["policy"] for row in evaluation.rows]
+    assert names == ["drift", "zeros", "batched"]
+    zeros = next(r for r in evaluation.records if r.policy == "zeros")
+    drift = next(r for r in evaluation.records if r.policy == "drift")
+    np.testing.assert_array_equal(zeros.cost, drift.cost)  # zero thrust is drift, on the same seed
+    batched = next(r for r in evaluation.records if r.policy == "batched")
+    assert batched.times[1] == 5.0  # its waypoint interface: one step spans the hold
+    assert (tmp_path / "results.md").exists() and (tmp_path / "cost_ratio.png").exists()
