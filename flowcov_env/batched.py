@@ -140,7 +140,7 @@ class BatchedFlowCoverageEnv:
             copies = np.flatnonzero(outcome.ended)
             stats = simulation.restart(copies)
             obs = obs.copy()
-            obs[copies] = simulation.observe_copies(copies, stats)
+            obs[copies] = simulation.observe(copies, stats)
         else:
             infos["final_observation"] = obs
         return obs, outcome.rewards, terminated, truncated, infos

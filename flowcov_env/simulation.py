@@ -296,35 +296,26 @@ class Simulation:
             self.model, positions, self.density, self.current_state, self.time, parallel=self.parallel
         )
 
-    def observe(self) -> NDArray[np.float32]:
-        """Observations (B, n, obs) float32 of the present state."""
+    def observe(
+        self, copies: NDArray[np.int64] | None = None, stats: CellStatistics | None = None
+    ) -> NDArray[np.float32]:
+        """Observations (B, n, obs) float32 of the present state; of ``copies`` only, with their partition
+        ``stats``, when given (after an automatic reset).
+        """
+        rows = slice(None) if copies is None else copies
+        scales = self.scales if copies is None else core.observation_scales(self.model, self.density_peak[copies])
+        centroids = (self.stats if stats is None else stats).centroids
         return core.observe(
             self.model,
-            self.scales,
-            self.eta,
-            self.nu,
-            self.current_state,
-            self.time,
-            self.centres,
-            self.weights,
-            self.cycle,
-            self.stats.centroids,
-            self.parallel,
-        )
-
-    def observe_copies(self, copies: NDArray[np.int64], stats: CellStatistics) -> NDArray[np.float32]:
-        """Observations of ``copies`` only, with their partition ``stats``."""
-        return core.observe(
-            self.model,
-            core.observation_scales(self.model, self.density_peak[copies]),
-            self.eta[copies],
-            self.nu[copies],
-            self.current_state[copies],
-            self.time[copies],
-            self.centres[copies],
-            self.weights[copies],
-            self.cycle[copies],
-            stats.centroids,
+            scales,
+            self.eta[rows],
+            self.nu[rows],
+            self.current_state[rows],
+            self.time[rows],
+            self.centres[rows],
+            self.weights[rows],
+            self.cycle[rows],
+            centroids,
             self.parallel,
         )
 

@@ -183,3 +183,14 @@ def test_velocity_mode_tracks_its_setpoints():
     _, nu = env.vessel_states
     np.testing.assert_allclose(nu[:, 0], 0.5 * env.config.speed_setpoint_max, rtol=1e-3)
     np.testing.assert_allclose(nu[:, 2], 0.0, atol=1e-9)
+
+
+def test_help_shows_the_documentation():
+    import pydoc
+
+    import flowcov_env
+
+    for factory in (flowcov_env.env, flowcov_env.parallel_env):
+        text = pydoc.render_doc(factory, renderer=pydoc.plaintext)
+        for section in ("Action Space", "Observation Space", "State", "Rewards", "Episode End", "Arguments"):
+            assert f"## {section}" in text, section
