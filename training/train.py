@@ -25,7 +25,8 @@ been built, and removed again if it fails before its first checkpoint) holding:
 * ``model.zip`` (the final model) and ``vecnormalize.pkl`` (if the hyperparameters normalise);
 * ``best_model.zip`` and ``evaluations.npz``: every ``eval_freq`` agent-steps, at the start of a rollout,
   the deterministic policy on a separate env seeded ``seed + 10_000`` and re-seeded before every
-  evaluation, so every point of the learning curve is scored on the same episodes;
+  evaluation, so every point of the learning curve is scored on the same episodes; it pays the team
+  reward −H/H_ref (and the boundary penalty) whatever reward the training env pays;
 * ``checkpoints/rl_model_<steps>_steps/`` every ``save_freq`` agent-steps (at the start of a rollout, so
   every step counted has been trained on) and at the end: the model, the VecNormalize statistics, SAC's
   replay buffer, and ``state.pkl`` with everything else the run's future depends on (the simulation's
@@ -591,7 +592,9 @@ def train(
     env_overrides = resolved.get("env_kwargs") or {}
     venv = make_vec_env(scenario, env_overrides, int(resolved["n_envs"]), seed=seed)
     eval_seed = seed + EVAL_SEED_OFFSET
-    eval_env = make_vec_env(scenario, env_overrides, int(resolved.get("n_eval_envs", 1)), seed=eval_seed)
+    # the evaluations score the objective, −H/H_ref (and the boundary penalty), whatever reward trains
+    eval_overrides = {**env_overrides, "reward": "team"}
+    eval_env = make_vec_env(scenario, eval_overrides, int(resolved.get("n_eval_envs", 1)), seed=eval_seed)
     algo_class = ALGOS[algo]
     made_here = False
     try:
