@@ -21,13 +21,17 @@
 #     current carries away early does not dominate the return.
 # normalize: VecNormalize arguments (or false). Observations are already scaled by the env; only the return is
 #   normalised, which keeps the value loss O(1).
+# n_timesteps 8 M, learning rate decaying linearly to 0, 256-unit layers: on `default` these took the final H from
+#   1.121 H* (3 M agent-steps, 64 units) to 1.092 (8 M, 64 units) and 1.072 (8 M, 256 units), on `still_water` from
+#   1.054 H_CVT (8 M, 64 units) to 1.048 (8 M, 256 units); one training seed, evaluation seeds 100-103 (the sweep in
+#   docs/experiments.md). A tighter waypoint law, a smaller initial log-std and the difference reward were worse.
 # policy_kwargs: plain data only. activation_fn by name (tanh, relu, elu, leaky_relu, gelu, silu),
 #   optimizer_class by name (adam, adamw); learning_rate may be a float or "lin_<float>" (linear decay to 0).
 
 defaults:
   policy: MlpPolicy
   n_envs: 32
-  n_timesteps: 2000000
+  n_timesteps: 8000000
   env_kwargs:
     action_mode: waypoint
     grid_cells: 32
@@ -43,15 +47,15 @@ defaults:
   n_epochs: 5
   gamma: 0.95
   gae_lambda: 0.95
-  learning_rate: 3.0e-4
+  learning_rate: lin_3e-4
   clip_range: 0.2
   ent_coef: 0.0
   vf_coef: 0.5
   max_grad_norm: 0.5
   policy_kwargs:
     net_arch:
-      pi: [64, 64]
-      vf: [64, 64]
+      pi: [256, 256]
+      vf: [256, 256]
     activation_fn: tanh
     log_std_init: -0.5
 
