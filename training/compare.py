@@ -2,8 +2,9 @@
 
 Usage::
 
-    python -m training.compare logs/ppo/still_water_1 logs/ppo/still_water_2 --scenario still_water --seeds 0 1 2 3 4
-    python -m training.compare logs/ppo/default_* --scenario default --seeds 0 1 2 --out results/default
+    python -m training.compare logs/ppo/still_water_1 logs/ppo/still_water_2 --scenario still_water
+    python -m training.compare logs/ppo/default_* --scenario default --seeds 100 101 102 --out results/default
+    python -m training.compare runs/torch_ppo/default_1 --scenario default       # a plain-torch PPO run
     python -m training.compare RUN --scenario default --baselines drift random --env-kwargs max_cycles=100
     python -m training.compare RUN ... --model final best       # both model.zip and best_model.zip of each run
     python -m training.compare --scenario default --seeds 0 1 2 --out /tmp/x --cache outputs/cache  # baselines only,
@@ -15,8 +16,9 @@ Writes into ``--out`` (default ``<log folder of the first run>/compare/<scenario
   final H/H_CVT with its 95 % interval, median, H/H*, ∫H/H_CVT dt, t₅ %, effort, e, |β|, mass error, failures,
   information), one row per policy and one pooled row per recipe when several runs (seeds) of it are given;
 * ``cost_ratio.png``: H(t)/H_CVT(t), mean ± std over the seeds, learned and model-based policies together;
-* ``learning_curves.png``: each run's EvalCallback curve (``evaluations.npz``: mean reward per decision and
-  vessel, i.e. −H/H_ref minus any boundary penalty for the team reward) against agent-steps;
+* ``learning_curves.png``: each run's curve against agent-steps: the periodic evaluations of a
+  ``training.train`` run (``evaluations.npz``: mean team reward per step and vessel, −H/H_ref minus the boundary
+  penalty, deterministic policy), the rollouts of a ``training.torch_ppo`` run (``progress.csv``);
 * ``<run>.gif``: the first run's learned policy on the first seed (``render_mode="rgb_array"``, imageio);
 * ``compare.yml``: the arguments and the overrides used.
 
@@ -233,7 +235,7 @@ def build_parser() -> argparse.ArgumentParser:
         nargs="+",
         choices=("final", "best"),
         default=["final"],
-        help="model.zip (final) and/or best_model.zip (the EvalCallback's pick on the eval seeds)",
+        help="model.zip (final) and/or best_model.zip (the best periodic evaluation's model)",
     )
     parser.add_argument("--out", default=None, help="output folder")
     parser.add_argument("--reference-samples", type=int, default=5, help="times at which H_CVT(t) is computed")
