@@ -137,10 +137,39 @@ def test_seeded_runs_are_identical(tmp_path: Path) -> None:
     assert not _same_weights(_weights(first), _weights(other))
 
 
+class _Kill(BaseCallback):
+    """Stands for kill -9: stops training at the start of the rollout after ``steps``, once the run has checkpointed."""
+
+    def __init__(self, steps: int) -> None:
+        super().__init__()
+        self.steps = steps
+
+    def _on_rollout_start(self) -> None:
+        if self.model.num_timesteps >= self.steps:
+            raise KeyboardInterrupt
+
+    def _on_step(self) -> bool:
+        return True
+
+
 def test_a_resumed_run_is_the_run_it_would_have_been(tmp_path: Path) -> None:
     straight = _train(tmp_path / "straight", timesteps=6 * ROLLOUT)
-    split = _train(tmp_path / "split", timesteps=3 * ROLLOUT)
-    train.main(["--resume", str(split), "--timesteps", str(6 * ROLLOUT), "--no-progress-bar"])
+    env_kwargs = train.parse_key_values(TINY_ENV)
+    with pytest.raises(KeyboardInterrupt):
+        train.train(
+            "ppo",
+            "still_water",
+            seed=3,
+            timesteps=6 * ROLLOUT,
+            env_kwargs=env_kwargs,
+            hyperparams=train.parse_key_values(TINY_PARAMS),
+            log_folder=tmp_path / "killed",
+            progress_bar=False,
+            callbacks=[_Kill(3 * ROLLOUT)],
+        )
+    split = tmp_path / "killed" / "ppo" / "still_water_1"
+    assert not (split / "model.zip").exists() and train.checkpoints(split)[0].name == f"rl_model_{3 * ROLLOUT}_steps"
+    train.main(["--resume", str(split), "--no-progress-bar"])  # the run's own total: 6 rollouts
     assert _same_weights(_weights(straight), _weights(split))
     assert _same_weights(_weights(straight, "best_model.zip"), _weights(split, "best_model.zip"))
     a, b = np.load(straight / "evaluations.npz"), np.load(split / "evaluations.npz")

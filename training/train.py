@@ -37,8 +37,9 @@ been built, and removed again if it fails before its first checkpoint) holding:
 Every file is written to a temporary name and renamed, so a kill leaves the old version or the new one.
 ``--resume`` continues from the newest checkpoint that loads (falling back to older ones): the same
 episodes, the same random draws, the evaluation history appended and TensorBoard truncated at the
-checkpoint, so a resumed run is the run it would have been (tested bit for bit). It takes only
-``--timesteps`` (the new total), ``--threads`` and the display flags; anything else is refused.
+checkpoint, so a killed run resumed is the run it would have been (tested bit for bit). It takes only
+``--timesteps`` (a new total, to extend a run: a schedule such as ``lin_3e-4`` then stretches over the new
+total from where it stands), ``--threads`` and the display flags; anything else is refused.
 """
 
 from __future__ import annotations
