@@ -63,10 +63,18 @@ class _Timer(BaseCallback):
         return True
 
 
-def measure(scenario: str, n_envs: int, timesteps: int, env_kwargs: dict, threads: int = 1, seed: int = 0) -> dict:
+def measure(
+    scenario: str,
+    n_envs: int,
+    timesteps: int,
+    env_kwargs: dict,
+    threads: int = 1,
+    seed: int = 0,
+    hyperparams: dict | None = None,
+) -> dict:
     """Train PPO for ``timesteps`` agent-steps and return the throughput (see the module docstring)."""
     torch.set_num_threads(threads)
-    hyper = load_hyperparams("ppo", scenario)
+    hyper = load_hyperparams("ppo", scenario, overrides=hyperparams)
     env_overrides = {**(hyper.get("env_kwargs") or {}), **env_kwargs}
     venv = make_vec_env(scenario, env_overrides, n_envs, seed=seed)
     try:
@@ -107,9 +115,17 @@ def main(argv: Sequence[str] | None = None) -> list[dict]:
         metavar="KEY=VALUE",
         help="overrides on top of the YAML's env_kwargs (values by yaml.safe_load)",
     )
+    parser.add_argument(
+        "--hyperparams",
+        nargs="*",
+        default=[],
+        metavar="KEY=VALUE",
+        help="hyperparameter overrides on top of the YAML's (values by yaml.safe_load)",
+    )
     args = parser.parse_args(argv)
     env_kwargs = parse_key_values(args.env_kwargs)
-    hyper = load_hyperparams("ppo", args.scenario)
+    overrides = parse_key_values(args.hyperparams)
+    hyper = load_hyperparams("ppo", args.scenario, overrides=overrides)
     print(
         f"PPO training throughput, scenario {args.scenario!r}, env_kwargs "
         f"{ {**(hyper.get('env_kwargs') or {}), **env_kwargs} }, n_steps {hyper.get('n_steps')} per row, "
@@ -121,7 +137,7 @@ def main(argv: Sequence[str] | None = None) -> list[dict]:
     results = []
     for n_envs in args.n_envs:
         for threads in args.threads:
-            r = measure(args.scenario, n_envs, args.timesteps, env_kwargs, threads)
+            r = measure(args.scenario, n_envs, args.timesteps, env_kwargs, threads, hyperparams=overrides)
             results.append(r)
             print(
                 f"| {r['n_envs']} | {r['rows']} | {r['threads']} | {r['agent_steps_per_s']:,.0f} | "

@@ -192,20 +192,22 @@ class Simulation:
                 if config.on_numerical_failure == "raise":
                     raise SimulationError(message)
                 failed = failed | now_failed
-            if failed.any():  # a failed copy keeps its last good state for the rest of the step
-                keep = failed[:, None, None]
+            power = np.sum((tau_next / model.action_scale) ** 2, axis=-1) * config.control_period
+            if message:  # a failed copy keeps its last good state for the rest of the step
+                keep, moving = failed[:, None, None], ~failed
                 eta_next = np.where(keep, eta, eta_next)
                 nu_next = np.where(keep, nu, nu_next)
                 tau_next = np.where(keep, tau_mean, tau_next)
-            moving = ~failed
+                effort = effort + power * moving[:, None]
+                current_state = self._advance_current(current_state, time, moving)
+                time = np.where(moving, time + config.control_period, time)
+                cycle = cycle + moving
+            else:
+                effort = effort + power
+                current_state = core.advance_current(model, current_state, time, self.rngs)
+                time = time + config.control_period
+                cycle = cycle + 1
             eta, nu, tau_mean = eta_next, nu_next, tau_next
-            effort = (
-                effort
-                + (np.sum((tau_mean / model.action_scale) ** 2, axis=-1) * config.control_period) * moving[:, None]
-            )
-            current_state = self._advance_current(current_state, time, moving)
-            time = np.where(moving, time + config.control_period, time)
-            cycle = cycle + moving
         self.eta, self.nu, self.last_tau, self.effort = eta, nu, tau_mean, effort
         self.current_state, self.time, self.cycle, self.targets = current_state, time, cycle, targets
         stats = self.partition()
@@ -216,7 +218,8 @@ class Simulation:
         rewards = core.rewards(
             model, cost, self.previous_cost, stats.cell_costs, eta[..., :2], self.cost_reference, without
         )
-        rewards = np.where(failed[:, None], 0.0, rewards)
+        if message:
+            rewards = np.where(failed[:, None], 0.0, rewards)
         self.stats, self.previous_cost = stats, cost
         ended = (self.cycle >= config.max_cycles) | failed
         return StepOutcome(rewards=rewards, failed=failed, ended=ended, message=message)
