@@ -556,7 +556,7 @@ def global_state(
     body = nu / np.array([scales.speed_mps, scales.speed_mps, scales.yaw_rate_radps])
     phi = measured_density(model, eta[..., :2], centres, weights)
     peak = np.asarray(scales.density_peak, dtype=np.float64).reshape(-1, 1)
-    w = current_at_vessels(model, current_state, centre[None, None, :].repeat(batch, 0), t)[:, 0] / scales.current_mps
+    w = current_now(model, current_state, t) / scales.current_mps
     per_vessel = np.concatenate([positions, heading, body, (phi / peak)[..., None]], axis=-1).reshape(batch, -1)
     kernel_centres = ((centres - centre) / half).reshape(batch, -1)
     relative_weights = weights / np.maximum(weights.max(axis=-1, keepdims=True), np.finfo(float).tiny)
