@@ -48,6 +48,7 @@ from baselines.policy import Actions, Observations
 from flowcov_env.currents import ZeroCurrent
 from flowcov_env.density import gaussian_kernels
 from flowcov_env.scenarios import ScenarioConfig
+from flowcov_env.validation import FieldError, check_fields
 
 FloatArray = NDArray[np.float64]
 
@@ -79,12 +80,20 @@ class AdaptiveCoverageConfig:
     backstepping: BacksteppingConfig
     notes: str = ""
 
+    def __post_init__(self) -> None:
+        check_fields(self)
+
     def replace(self, **sections: Any) -> AdaptiveCoverageConfig:
-        """A copy with sections replaced or updated by dict (``guidance={"k3": 0.0}``)."""
+        """A copy with sections replaced or updated by dict (``guidance={"k3": 0.0}``); an error in a section
+        names it (``AdaptiveCoverageConfig.guidance.k1: GuidanceConfig.k1 must be ...``).
+        """
         changes = {}
         for name, value in sections.items():
             current = getattr(self, name)
-            changes[name] = dataclasses.replace(current, **value) if isinstance(value, dict) else value
+            try:
+                changes[name] = dataclasses.replace(current, **value) if isinstance(value, dict) else value
+            except FieldError as error:
+                raise error.within("AdaptiveCoverageConfig.", name) from None
         return dataclasses.replace(self, **changes)
 
 

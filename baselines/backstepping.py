@@ -37,6 +37,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
+from flowcov_env.validation import check_fields, require, require_non_negative, require_positive
+
 FloatArray = NDArray[np.float64]
 
 __all__ = ["THETA_NAMES", "BacksteppingConfig", "AdaptiveBackstepping", "lyapunov", "theta_of"]
@@ -82,17 +84,15 @@ class BacksteppingConfig:
     freeze_when_saturated: bool = True
 
     def __post_init__(self) -> None:
+        check_fields(self, allow_infinite=("theta_lower", "theta_upper"))
         for name in ("gamma", "theta_initial", "theta_lower", "theta_upper"):
-            if len(getattr(self, name)) != 6:
-                raise ValueError(
-                    f"BacksteppingConfig.{name} needs 6 values ({THETA_NAMES}), got {getattr(self, name)!r}"
-                )
-        if min(self.gamma) < 0:
-            raise ValueError(f"BacksteppingConfig.gamma must be ≥ 0, got {self.gamma!r}")
-        if not (self.k4 > 0 and self.k5 > 0 and self.beta_weight >= 0 and self.derivative_time_constant >= 0):
-            raise ValueError("BacksteppingConfig needs k4, k5 > 0, beta_weight ≥ 0, derivative_time_constant ≥ 0")
-        if any(lo > hi for lo, hi in zip(self.theta_lower, self.theta_upper, strict=True)):
-            raise ValueError("BacksteppingConfig.theta_lower must be ≤ theta_upper")
+            require(self, len(getattr(self, name)) == 6, name, f"6 values, one per Θ entry {THETA_NAMES}")
+        require_positive(self, "k4", "k5", "alpha_dot_max")
+        require_non_negative(self, "gamma", "beta_weight", "derivative_time_constant")
+        for index, (low, high) in enumerate(zip(self.theta_lower, self.theta_upper, strict=True)):
+            require(self, low <= high, f"theta_lower[{index}]", f"≤ theta_upper[{index}] ({high})", low)
+            require(self, low < math.inf, f"theta_lower[{index}]", "< inf", low)
+            require(self, high > -math.inf, f"theta_upper[{index}]", "> −inf", high)
 
 
 def lyapunov(

@@ -32,7 +32,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from flowcov_env.validation import require_finite
+from flowcov_env.validation import check_fields, require, require_non_negative, require_positive
 
 FloatArray = NDArray[np.float64]
 
@@ -64,10 +64,10 @@ class EstimatorConfig:
     initial: float | None = None
 
     def __post_init__(self) -> None:
-        require_finite(self, ("gamma", "xi", "f_gain", "zeta", "a_min"), strictly_positive=False)
-        require_finite(self, ("omega",))
-        if self.initial is not None and not (np.isfinite(self.initial) and self.initial >= self.a_min):
-            raise ValueError(f"EstimatorConfig.initial must be None or ≥ a_min, got {self.initial!r}")
+        check_fields(self)
+        require_non_negative(self, "gamma", "xi", "f_gain", "zeta", "a_min")
+        require_positive(self, "omega")
+        require(self, self.initial is None or self.initial >= self.a_min, "initial", "None or ≥ a_min")
 
     def rescaled(self, length_unit_m: float) -> EstimatorConfig:
         """The same law for lengths in m when these numbers were stated per ``length_unit_m`` metres."""

@@ -39,7 +39,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from flowcov_env.validation import require_finite
+from flowcov_env.validation import check_fields, require, require_non_negative, require_positive
 
 FloatArray = NDArray[np.float64]
 
@@ -89,24 +89,21 @@ class GuidanceConfig:
     lateral_accel_max: float = math.inf
 
     def __post_init__(self) -> None:
-        require_finite(
+        check_fields(self, allow_infinite=("lateral_accel_max",))
+        require_positive(
             self,
-            (
-                "k1",
-                "k2",
-                "speed_max",
-                "yaw_rate_max",
-                "arrival_radius",
-                "station_gain",
-                "station_speed_max",
-                "hold_speed",
-            ),
+            "k1",
+            "k2",
+            "speed_max",
+            "yaw_rate_max",
+            "arrival_radius",
+            "station_gain",
+            "station_speed_max",
+            "hold_speed",
+            "lateral_accel_max",
         )
-        require_finite(self, ("k3",), strictly_positive=False)
-        if not self.lateral_accel_max > 0:
-            raise ValueError(f"GuidanceConfig.lateral_accel_max must be > 0, got {self.lateral_accel_max!r}")
-        if not self.departure_radius >= self.arrival_radius:
-            raise ValueError(f"GuidanceConfig.departure_radius must be ≥ arrival_radius, got {self.departure_radius!r}")
+        require_non_negative(self, "k3")
+        require(self, self.departure_radius >= self.arrival_radius, "departure_radius", "≥ arrival_radius")
 
 
 @dataclass(frozen=True)

@@ -23,6 +23,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from flowcov_env.validation import check_fields, require, require_non_negative, require_positive
+
 FloatArray = NDArray[np.float64]
 
 __all__ = [
@@ -77,6 +79,12 @@ class CurrentField(ABC):
     def max_speed(self, horizon: float) -> float:
         """An upper bound of ‖w(t)‖ (m/s) over 0 ≤ t ≤ ``horizon`` s."""
 
+    def require_resolved_by(self, physics_step: float) -> None:
+        """Refuse (``FieldValueError`` naming the field) a time scale the physics step ``physics_step`` (s)
+        cannot resolve; no constraint by default.
+        """
+        return None
+
     def velocity(self, state: FloatArray, points: FloatArray, t: FloatArray | float) -> FloatArray:
         """The current w at ``points`` (``(*batch, P, 2)``, m) and time ``t``: m/s, the shape of ``points``."""
         w = self.uniform_velocity(state, t)
@@ -94,6 +102,9 @@ class ConstantCurrent(CurrentField):
     velocity_xy: tuple[float, float] = (0.0, 0.0)
 
     mean_is_present = True
+
+    def __post_init__(self) -> None:
+        check_fields(self)
 
     def uniform_velocity(self, state: FloatArray, t: FloatArray | float) -> FloatArray:
         batch = np.broadcast_shapes(np.shape(t), state.shape[:-1])
@@ -131,7 +142,11 @@ class FrozenUniformCurrent(CurrentField):
 
 @dataclass(frozen=True)
 class ZeroCurrent(ConstantCurrent):
-    """Still water: w ≡ 0."""
+    """Still water: w ≡ 0 (``velocity_xy`` must be (0, 0); a steady current is a :class:`ConstantCurrent`)."""
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        require(self, self.velocity_xy == (0.0, 0.0), "velocity_xy", "(0, 0) (use kind 'constant' for a current)")
 
 
 @dataclass(frozen=True)
@@ -157,10 +172,22 @@ class ExponentialCurrent(CurrentField):
     time_scale: float = 1.0
 
     def __post_init__(self) -> None:
-        if self.time_scale <= 0 or not math.isfinite(self.time_scale):
-            raise ValueError(f"ExponentialCurrent.time_scale must be a positive number of s, got {self.time_scale}")
-        if min(self.decay_rate) < 0:
-            raise ValueError(f"ExponentialCurrent.decay_rate must be ≥ 0, got {self.decay_rate}")
+        check_fields(self)
+        require_positive(self, "time_scale")
+        require_non_negative(self, "decay_rate")
+
+    def require_resolved_by(self, physics_step: float) -> None:
+        """The fastest transient e^{−b·t/time_scale} with a ≠ 0 lasts time_scale/b ≥ one physics step."""
+        for k in range(2):
+            if self.amplitude[k] != 0.0 and self.decay_rate[k] > 0.0:
+                decay_time = self.time_scale / self.decay_rate[k]
+                require(
+                    self,
+                    decay_time >= physics_step,
+                    "time_scale",
+                    f"≥ decay_rate[{k}] × the physics step ({physics_step:.3g} s) so the transient of "
+                    f"component {k} (time_scale/decay_rate = {decay_time:.3g} s) is resolved",
+                )
 
     def _coefficients(self) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
         return (
@@ -214,10 +241,13 @@ class RotaryTidalCurrent(CurrentField):
     phase: float = 0.0
 
     def __post_init__(self) -> None:
-        if self.amplitude < 0 or not math.isfinite(self.amplitude):
-            raise ValueError(f"RotaryTidalCurrent.amplitude must be ≥ 0 m/s, got {self.amplitude}")
-        if self.period <= 0 or not math.isfinite(self.period):
-            raise ValueError(f"RotaryTidalCurrent.period must be > 0 s, got {self.period}")
+        check_fields(self)
+        require_non_negative(self, "amplitude")
+        require_positive(self, "period")
+
+    def require_resolved_by(self, physics_step: float) -> None:
+        """The tide turns once in at least two physics steps (period ≥ 2 × step, the Nyquist limit)."""
+        require(self, self.period >= 2.0 * physics_step, "period", f"≥ 2 × the physics step ({physics_step:.3g} s)")
 
     def uniform_velocity(self, state: FloatArray, t: FloatArray | float) -> FloatArray:
         angle = 2.0 * math.pi * np.asarray(t, dtype=np.float64) / self.period + self.phase
@@ -277,18 +307,16 @@ class GaussMarkovCurrent(CurrentField):
     state_size = 2  # (V_c, φ_c − μ_φ)
 
     def __post_init__(self) -> None:
+        check_fields(self)
         low, high = self.speed_bounds
-        if not (0.0 <= low <= self.mean_speed <= high and math.isfinite(high)):
-            raise ValueError(
-                f"GaussMarkovCurrent needs 0 ≤ speed_bounds[0] ≤ mean_speed ≤ speed_bounds[1] < ∞ (m/s), "
-                f"got bounds {self.speed_bounds} and mean_speed {self.mean_speed}"
-            )
-        for name in ("speed_rate", "direction_rate"):
-            if getattr(self, name) <= 0:
-                raise ValueError(f"GaussMarkovCurrent.{name} must be > 0 (1/s), got {getattr(self, name)}")
-        for name in ("speed_noise", "direction_noise", "direction_spread"):
-            if getattr(self, name) < 0:
-                raise ValueError(f"GaussMarkovCurrent.{name} must be ≥ 0, got {getattr(self, name)}")
+        require(
+            self,
+            0.0 <= low <= self.mean_speed <= high,
+            "speed_bounds",
+            f"(V_min, V_max) with 0 ≤ V_min ≤ mean_speed ({self.mean_speed}) ≤ V_max, in m/s",
+        )
+        require_positive(self, "speed_rate", "direction_rate")
+        require_non_negative(self, "speed_noise", "direction_noise", "direction_spread")
 
     def initial_state(self, rng: np.random.Generator, batch_shape: tuple[int, ...] = ()) -> FloatArray:
         """Speed and direction drawn from the stationary distributions, reflected into the bounds."""

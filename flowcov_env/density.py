@@ -15,6 +15,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from flowcov_env._numba import njit, prange
+from flowcov_env.validation import check_fields, require, require_non_negative, require_positive
 
 FloatArray = NDArray[np.float64]
 
@@ -85,20 +86,19 @@ class DensityConfig:
     centre_jitter: float = 0.0
 
     def __post_init__(self) -> None:
+        check_fields(self)
+        require_positive(self, "rows", "cols")
         m = self.rows * self.cols
-        if self.rows < 1 or self.cols < 1:
-            raise ValueError(f"DensityConfig.rows and cols must be ≥ 1, got {self.rows} × {self.cols}")
-        if len(self.sigma_fractions) != m or min(self.sigma_fractions) <= 0:
-            raise ValueError(f"DensityConfig.sigma_fractions needs {m} positive values, got {self.sigma_fractions}")
-        if len(self.weights) != m or min(self.weights) < 0 or max(self.weights) <= 0:
-            raise ValueError(f"DensityConfig.weights needs {m} values ≥ 0, not all 0, got {self.weights}")
-        low, high = self.weight_range
-        if not 0 <= low <= high or high <= 0:
-            raise ValueError(
-                f"DensityConfig.weight_range must satisfy 0 ≤ low ≤ high, high > 0, got {self.weight_range}"
+        for name in ("sigma_fractions", "weights"):
+            require(
+                self, len(getattr(self, name)) == m, name, f"{m} values, one per kernel ({self.rows} × {self.cols})"
             )
-        if not 0 <= self.centre_jitter <= 0.5:
-            raise ValueError(f"DensityConfig.centre_jitter must be in [0, 0.5], got {self.centre_jitter}")
+        require_positive(self, "sigma_fractions")
+        require_non_negative(self, "weights", "weight_range")
+        require(self, max(self.weights) > 0, "weights", "not all 0")
+        low, high = self.weight_range
+        require(self, low <= high and high > 0, "weight_range", "(low, high) with 0 ≤ low ≤ high, high > 0")
+        require(self, 0 <= self.centre_jitter <= 0.5, "centre_jitter", "in [0, 0.5]")
 
     @property
     def n_kernels(self) -> int:

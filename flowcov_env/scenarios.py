@@ -3,7 +3,14 @@
 ``make_scenario(name, **overrides)`` returns a preset with keyword overrides applied. A nested section
 (``vessel``, ``current``, ``density``, ``metric``) is overridden by a dict of its fields, e.g.
 ``make_scenario("default", n_vessels=4, vessel={"thrust_max": 2.0})``, or replaced by an instance.
-Unknown names and impossible values raise ``ValueError`` naming the key.
+
+Every value is checked where it is given, and the message names its path (``scenario 'default':
+density.weights[0] ...``): a wrong type raises ``TypeError`` (a string or bool for a number, 2.5 for an
+integer, which is also a ``ValueError`` as before, a non-dict non-instance for a section); NaN, inf,
+out-of-range values, tuples of the wrong length, unknown names and keys raise ``ValueError``. A scenario whose
+parts do not fit together is refused as well (see :class:`ScenarioConfig`): a physics step too long for the
+hull or the tide, a current that is not finite over the episode plus the longest trip, a warped metric speed
+the hull cannot make or the current can beat.
 """
 
 from __future__ import annotations
@@ -11,8 +18,13 @@ from __future__ import annotations
 import dataclasses
 import difflib
 import math
+import os
+import sys
+import warnings
 from dataclasses import dataclass, field
 from typing import Any, Literal
+
+import numpy as np
 
 from flowcov_env.currents import (
     ZUO2016_CURRENT,
@@ -25,7 +37,7 @@ from flowcov_env.currents import (
 )
 from flowcov_env.density import DensityConfig
 from flowcov_env.partition import MetricConfig
-from flowcov_env.validation import require_finite
+from flowcov_env.validation import FieldError, FieldValueError, check_fields, check_values, require, require_positive
 from flowcov_env.vessel import ASV_10M, CYBERSHIP2, VesselParams
 
 __all__ = ["ScenarioConfig", "WaypointConfig", "SCENARIOS", "make_scenario", "CURRENT_KINDS", "ACTION_MODES"]
@@ -52,6 +64,12 @@ CURRENT_KINDS: dict[str, type[CurrentField]] = {
 
 #: Observation extras a scenario may switch on; see the env docstring.
 OBSERVATION_EXTRAS = ("centroid",)
+
+#: Most decisions an episode may have (``max_cycles``).
+MAX_CYCLES_LIMIT = 10**6
+
+#: ‖w‖/U above which a warped scenario warns: costs grow like 1/(U − ‖w‖).
+CURRENT_SPEED_WARNING = 0.9
 
 
 @dataclass(frozen=True)
@@ -83,7 +101,8 @@ class WaypointConfig:
     arrival_radius: float = 1.0
 
     def __post_init__(self) -> None:
-        require_finite(self, ("hold", "reach", "speed_gain", "speed_max", "yaw_gain", "arrival_radius"))
+        check_fields(self)
+        require_positive(self, "hold", "reach", "speed_gain", "speed_max", "yaw_gain", "arrival_radius")
 
 
 @dataclass(frozen=True)
@@ -116,6 +135,16 @@ class ScenarioConfig:
         observation_extras: optional observation features, a subset of ``("centroid",)``.
         on_numerical_failure: ``"raise"`` a :class:`SimulationError`, or ``"truncate"`` with
             ``infos[a]["numerical_failure"]``.
+
+    Refused (message naming the field): every field of the wrong type or non-finite (via
+    :func:`flowcov_env.validation.check_fields`), the ranges above, ``max_cycles`` > 10⁶, a physics step
+    that RK4 cannot integrate for the hull's fastest mode (× (1 + parameter_spread)), a current time scale
+    the physics step does not resolve (``current.period`` < 2 steps, an exponential transient shorter than
+    a step) and a current whose w(t) or D(T) is not finite over the episode plus the longest trip. With the
+    warped metric also: ``metric.speed`` U above the hull's top speed through the water
+    (``vessel.max_surge_speed``, nominal: with ``parameter_spread`` s a vessel may be up to a factor 1 − s
+    slower, which is not checked), and U ≤ the current's peak speed over the episode plus the longest trip
+    diameter(Q)/(U − peak) (one refinement); a peak above 0.9·U warns (``UserWarning``).
     """
 
     name: str = "custom"
@@ -141,83 +170,119 @@ class ScenarioConfig:
     observation_extras: tuple[str, ...] = ()
     on_numerical_failure: FailureMode = "raise"
 
-    def __post_init__(self) -> None:
-        def require(condition: bool, key: str, message: str) -> None:
-            if not condition:
-                raise ValueError(f"scenario {self.name!r}: {key} {message}, got {getattr(self, key)!r}")
+    @property
+    def _field_label(self) -> str:
+        """The prefix of this scenario's error messages (:mod:`flowcov_env.validation`)."""
+        return f"scenario {self.name!r}: "
 
-        require(isinstance(self.n_vessels, int) and self.n_vessels >= 1, "n_vessels", "must be an integer ≥ 1")
+    def __post_init__(self) -> None:
+        check_fields(self)
+        require(self, self.n_vessels >= 1, "n_vessels", "an integer ≥ 1")
         x_min, x_max, y_min, y_max = self.region
-        require(
-            all(math.isfinite(v) for v in self.region) and x_max > x_min and y_max > y_min,
-            "region",
-            "must be finite (x_min, x_max, y_min, y_max) with max > min, in m",
-        )
-        require(
-            isinstance(self.grid_cells, int) and 8 <= self.grid_cells <= 1024,
-            "grid_cells",
-            "must be an integer in [8, 1024]",
-        )
-        require(0.0 <= self.parameter_spread < 1.0, "parameter_spread", "must be in [0, 1)")
-        require(math.isfinite(self.control_period) and self.control_period > 0, "control_period", "must be > 0 s")
-        require(
-            isinstance(self.physics_substeps, int) and self.physics_substeps >= 1,
-            "physics_substeps",
-            "must be an integer ≥ 1",
-        )
-        require(isinstance(self.max_cycles, int) and self.max_cycles >= 1, "max_cycles", "must be an integer ≥ 1")
-        require(self.action_mode in ACTION_MODES, "action_mode", f"must be one of {ACTION_MODES}")
-        require(isinstance(self.waypoint, WaypointConfig), "waypoint", "must be a WaypointConfig")
+        require(self, x_max > x_min and y_max > y_min, "region", "(x_min, x_max, y_min, y_max) with max > min, in m")
+        require(self, 8 <= self.grid_cells <= 1024, "grid_cells", "an integer in [8, 1024]")
+        require(self, 0.0 <= self.parameter_spread < 1.0, "parameter_spread", "in [0, 1)")
+        require(self, self.control_period > 0, "control_period", "> 0 s")
+        require(self, self.physics_substeps >= 1, "physics_substeps", "an integer ≥ 1")
+        require(self, 1 <= self.max_cycles <= MAX_CYCLES_LIMIT, "max_cycles", f"an integer in [1, {MAX_CYCLES_LIMIT}]")
         periods = self.waypoint.hold / self.control_period
         require(
+            self,
             abs(periods - round(periods)) < 1e-9 and round(periods) >= 1,
-            "waypoint",
-            f"hold must be a whole number ≥ 1 of control periods ({self.control_period} s)",
+            "waypoint.hold",
+            f"a whole number ≥ 1 of control periods ({self.control_period} s)",
+            self.waypoint.hold,
         )
         if self.action_mode == "waypoint":
             require(
+                self,
                 self.max_cycles % round(periods) == 0,
                 "max_cycles",
-                f"must be a multiple of the {round(periods)} control periods a waypoint step spans",
+                f"a multiple of the {round(periods)} control periods a waypoint step spans",
             )
-        require(self.speed_setpoint_max > 0, "speed_setpoint_max", "must be > 0 m/s")
-        require(self.yaw_rate_setpoint_max > 0, "yaw_rate_setpoint_max", "must be > 0 rad/s")
-        require(self.tracking_gain > 0, "tracking_gain", "must be > 0 1/s")
-        require(self.reward in REWARD_MODES, "reward", f"must be one of {REWARD_MODES}")
-        require(math.isfinite(self.boundary_penalty) and self.boundary_penalty >= 0, "boundary_penalty", "must be ≥ 0")
+        require_positive(self, "speed_setpoint_max", "yaw_rate_setpoint_max", "tracking_gain")
+        require(self, self.boundary_penalty >= 0, "boundary_penalty", "≥ 0")
         require(
-            self.boundary_penalty_shape in ("linear", "saturating"),
-            "boundary_penalty_shape",
-            "must be 'linear' or 'saturating'",
-        )
-        require(
+            self,
             set(self.observation_extras) <= set(OBSERVATION_EXTRAS),
             "observation_extras",
-            f"must be a subset of {OBSERVATION_EXTRAS}",
+            f"a subset of {OBSERVATION_EXTRAS}",
         )
-        require(
-            self.on_numerical_failure in ("raise", "truncate"), "on_numerical_failure", "must be 'raise' or 'truncate'"
-        )
-        require(isinstance(self.current, CurrentField), "current", "must be a CurrentField")
         physics_step = self.control_period / self.physics_substeps
         # RK4 is stable for h·λ ≲ 2.8; the fastest mode of (3) is the yaw mode d_r/m_r.
         fastest_rate = max(
             self.vessel.d_u / self.vessel.m_u, self.vessel.d_v / self.vessel.m_v, self.vessel.d_r / self.vessel.m_r
         )
         require(
+            self,
             physics_step * fastest_rate * (1 + self.parameter_spread) < 2.0,
             "physics_substeps",
-            f"gives a physics step of {physics_step:.3g} s, too long for the vessel's fastest mode "
-            f"({fastest_rate:.3g} 1/s)",
+            f"large enough for the vessel's fastest mode ({fastest_rate:.3g} 1/s): it gives a physics step of "
+            f"{physics_step:.3g} s, too long",
         )
+        try:
+            self.current.require_resolved_by(physics_step)
+        except FieldError as error:
+            raise error.within(self._field_label, "current") from None
+        horizon = self.episode_duration
         if self.metric.kind == "warped":
-            horizon = self.control_period * self.max_cycles
-            fastest_current = self.current.max_speed(horizon)
-            if not self.metric.speed > fastest_current:
-                raise ValueError(
-                    f"scenario {self.name!r}: metric.speed = {self.metric.speed} m/s does not beat the current's "
-                    f"peak speed {fastest_current:.3g} m/s over the episode; the warped metric needs U > ‖w‖"
+            horizon = self._check_warped_metric()
+        self._check_current_is_finite(horizon)
+
+    def _check_warped_metric(self) -> float:
+        """Refuse a metric speed U the hull cannot make or the current beats; warn when ‖w‖ > 0.9·U.
+
+        Returns the horizon the current must be known over: the episode plus the longest trip, s.
+        """
+        speed, top_speed = self.metric.speed, self.vessel.max_surge_speed
+        require(
+            self,
+            speed <= top_speed,
+            "metric.speed",
+            f"≤ the hull's top speed through the water, {top_speed:.3g} m/s (vessel.thrust_max / vessel.d_u, "
+            f"nominal), in m/s",
+            speed,
+        )
+        x_min, x_max, y_min, y_max = self.region
+        diameter = math.hypot(x_max - x_min, y_max - y_min)
+        horizon = self.episode_duration
+        for _ in range(2):  # the episode, then the episode plus the longest trip at that peak
+            peak = self.current.max_speed(horizon)
+            if not speed > peak:
+                raise FieldValueError(
+                    f"{self._field_label}metric.speed = {speed} m/s does not beat the current's peak speed "
+                    f"{peak:.3g} m/s over the first {horizon:.4g} s (the episode and the longest trip); the warped "
+                    f"metric needs U > ‖w‖",
+                    "metric.speed",
                 )
+            horizon = self.episode_duration + diameter / (speed - peak)
+        if peak > CURRENT_SPEED_WARNING * speed:
+            warnings.warn(
+                f"{self._field_label}metric.speed U = {speed} m/s is barely above the current's peak speed "
+                f"{peak:.3g} m/s (‖w‖/U = {peak / speed:.3f} > {CURRENT_SPEED_WARNING}); warped costs grow like "
+                f"1/(U − ‖w‖)",
+                UserWarning,
+                stacklevel=_outside_caller(),
+            )
+        return horizon
+
+    def _check_current_is_finite(self, horizon: float) -> None:
+        """Refuse a current whose w(t) or D(T) is NaN or inf on 0 ≤ t ≤ ``horizon`` s."""
+        state = self.current.initial_state(np.random.default_rng(0))
+        times = np.linspace(0.0, horizon, 257)
+        trips = np.linspace(0.0, max(horizon - self.episode_duration, self.control_period), 65)
+        with np.errstate(all="ignore"):
+            samples = (
+                self.current.uniform_velocity(state, times),
+                self.current.displacement(state, 0.0, times),
+                self.current.displacement(state, self.episode_duration, trips),
+            )
+        require(
+            self,
+            math.isfinite(horizon) and all(np.all(np.isfinite(sample)) for sample in samples),
+            "current",
+            f"finite (w(t) and D(T)) over [0, {horizon:.4g}] s, the episode and the longest trip",
+        )
 
     @property
     def hold_periods(self) -> int:
@@ -236,8 +301,19 @@ class ScenarioConfig:
         for key, value in overrides.items():
             if key not in known:
                 raise ValueError(f"unknown scenario key {key!r}{_suggest(key, known)}; known keys: {sorted(known)}")
-            changes[key] = _override_section(key, getattr(self, key), value)
+            changes[key] = _override_section(self._field_label, key, getattr(self, key), value)
         return dataclasses.replace(self, **changes)
+
+
+def _outside_caller() -> int:
+    """The ``stacklevel`` that points a warning at the first caller outside flowcov_env and dataclasses."""
+    internal = (os.path.dirname(os.path.abspath(__file__)), os.path.abspath(dataclasses.__file__))
+    frame, level = sys._getframe(1), 1
+    while frame.f_back is not None and (
+        frame.f_code.co_filename == "<string>" or os.path.abspath(frame.f_code.co_filename).startswith(internal)
+    ):
+        frame, level = frame.f_back, level + 1
+    return level
 
 
 def _suggest(key: str, known: Any) -> str:
@@ -245,28 +321,39 @@ def _suggest(key: str, known: Any) -> str:
     return f" (did you mean {close[0]!r}?)" if close else ""
 
 
-def _override_section(key: str, current_value: Any, value: Any) -> Any:
-    """Apply a dict override to a nested frozen dataclass, refusing unknown fields."""
+def _override_section(label: str, key: str, current_value: Any, value: Any) -> Any:
+    """Apply a dict override to a nested frozen dataclass, refusing unknown fields and checking the values.
+
+    Errors name the section's path after ``label`` (``scenario 'x': density.weights[0]: ...``).
+    """
     if not isinstance(value, dict) or not dataclasses.is_dataclass(current_value):
-        if isinstance(value, list):
-            return tuple(value)
-        return value
+        return value  # ScenarioConfig checks its own fields
     value = dict(value)
     target = current_value
     if key == "current" and "kind" in value:
         kind = value.pop("kind")
+        if not isinstance(kind, str):
+            raise TypeError(f"{label}current.kind must be one of {sorted(CURRENT_KINDS)}, got {kind!r}")
         if kind not in CURRENT_KINDS:
             raise ValueError(
-                f"unknown current kind {kind!r}{_suggest(kind, CURRENT_KINDS)}; known: {sorted(CURRENT_KINDS)}"
+                f"{label}unknown current kind {kind!r}{_suggest(kind, CURRENT_KINDS)}; known: {sorted(CURRENT_KINDS)}"
             )
         cls = CURRENT_KINDS[kind]
-        target = cls() if not isinstance(current_value, cls) else current_value
+        target = current_value if type(current_value) is cls else cls()
     names = {f.name for f in dataclasses.fields(target)}
     for name in value:
         if name not in names:
-            raise ValueError(f"unknown key {key}.{name}{_suggest(name, names)}; known keys of {key}: {sorted(names)}")
-    cleaned = {k: tuple(v) if isinstance(v, list) else v for k, v in value.items()}
-    return dataclasses.replace(target, **cleaned)
+            raise ValueError(
+                f"{label}unknown key {key}.{name}{_suggest(name, names)}; known keys of {key}: {sorted(names)}"
+            )
+    try:
+        return dataclasses.replace(target, **check_values(type(target), value))
+    except FieldError as error:
+        raise error.within(label, key) from None
+    except (TypeError, ValueError) as error:  # a section's own check that does not name a path
+        if type(error) not in (TypeError, ValueError):
+            raise
+        raise type(error)(f"{label}{key}: {error}") from error
 
 
 def _default() -> ScenarioConfig:
@@ -278,7 +365,7 @@ def _default() -> ScenarioConfig:
         vessel=CYBERSHIP2,
         current=RotaryTidalCurrent(mean=(0.12, 0.05), amplitude=0.15, period=900.0, phase=0.0),
         density=DensityConfig(),
-        metric=MetricConfig(kind="warped", speed=1.0, fixed_point_iterations=3),
+        metric=MetricConfig(kind="warped", speed=1.0),
         control_period=1.0,
         physics_substeps=4,
         max_cycles=400,
@@ -326,7 +413,7 @@ def _zuo2016() -> ScenarioConfig:
         vessel=ASV_10M,
         current=ZUO2016_CURRENT,
         density=DensityConfig(),
-        metric=MetricConfig(kind="warped", speed=3.0, fixed_point_iterations=3),
+        metric=MetricConfig(kind="warped", speed=3.0),
         control_period=1.0,
         physics_substeps=1,
         max_cycles=2000,

@@ -13,7 +13,6 @@ each physics substep and the current evaluated at the vessel's own position at e
 from __future__ import annotations
 
 import dataclasses
-import math
 from collections.abc import Callable
 from dataclasses import dataclass, fields
 
@@ -21,6 +20,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from flowcov_env._numba import njit, prange
+from flowcov_env.validation import check_fields, require
 
 FloatArray = NDArray[np.float64]
 
@@ -74,12 +74,10 @@ class VesselParams:
     source: str = ""
 
     def __post_init__(self) -> None:
+        check_fields(self)
         for field in fields(self):
-            if field.name == "source":
-                continue
-            value = getattr(self, field.name)
-            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
-                raise ValueError(f"VesselParams.{field.name} must be a positive finite number, got {value!r}")
+            if field.name != "source":
+                require(self, getattr(self, field.name) > 0, field.name, "a positive finite number")
 
     @property
     def m_uv(self) -> float:
