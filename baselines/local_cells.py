@@ -6,7 +6,7 @@ the current it measures where it is. It computes the partition (5)/(10) of Q amo
 :func:`flowcov_env.partition.travel_cost` + :func:`flowcov_env.partition.cell_statistics`; never a copy),
 **freezing the measured current**: in the vessel's view w is uniform and constant, equal to what it
 measures now, so the travel time is the closed form of docs/model.md §4 and the fixed point is not needed
-(``fixed_point_iterations = 0``). The true partition (the env's) uses the current's actual time course.
+(``travel_time="frozen"``). The true partition (the env's) uses the current's actual time course.
 
 The views of all vessels are stacked on a leading batch axis for speed; row ``i`` of every array depends
 only on vessel i's observation (and, for the densities, on vessel i's own estimate).
@@ -81,7 +81,7 @@ def local_partition(
         grid: the quadrature grid.
         density: (n, C) each vessel's density on the grid (its estimate φ̂_i, or the truth broadcast).
     """
-    frozen = MetricConfig(kind=metric.kind, speed=metric.speed, fixed_point_iterations=0)
+    frozen = MetricConfig(kind=metric.kind, speed=metric.speed, travel_time="frozen")
     velocity = np.ascontiguousarray(measured_current, dtype=np.float64).reshape(-1, 2)
     stats = partition_statistics(
         grid, positions, np.ascontiguousarray(density, dtype=np.float64), frozen, FROZEN_CURRENT, velocity, 0.0
@@ -146,7 +146,7 @@ def descent_targets(
     h = 0.25 * min((x_max - x_min) / grid.cells_x, (y_max - y_min) / grid.cells_y)
     own = view.positions[:, 0, :]
     shifts = np.array([[h, 0.0], [-h, 0.0], [0.0, h], [0.0, -h]])
-    frozen = MetricConfig(kind=metric.kind, speed=metric.speed, fixed_point_iterations=0)
+    frozen = MetricConfig(kind=metric.kind, speed=metric.speed, travel_time="frozen")
     costs = travel_cost(
         own[:, None, :] + shifts[None],
         points,

@@ -8,7 +8,7 @@ window; resets inside the window count against throughput):
   :func:`benchmarks.peers.measure_parallel_env`, exactly as MPE2 is measured;
 * the batched env, :class:`flowcov_env.batched.BatchedFlowCoverageEnv`, B = 1, 64, 1024 copies on 32² and
   64² grids (automatic resets inside the window), default (warped metric) scenario, plus ``still_water``
-  (Euclidean metric) and the default with the current frozen over each trip (``fixed_point_iterations=0``,
+  (Euclidean metric) and the default with the current frozen over each trip (``travel_time="frozen"``,
   the other reading docs/model.md allows) at 1024 copies × 32²; all three again at 1024 × 32² with the copies
   spread over every core (``parallel=True``: numba threads), as VMAS's torch spreads its work;
 * the peers: PettingZoo MPE2 ``simple_spread_v4`` (N = 8) and VMAS ``simple_spread`` (8 agents, 1,024
@@ -72,7 +72,7 @@ def bench_batched(
     overrides: dict[str, Any] | None = None,
 ) -> Any:
     """The batched env under uniformly random actions (a pool of 16 pre-generated batch actions);
-    ``overrides`` are scenario keyword overrides (e.g. ``{"metric": {"fixed_point_iterations": 0}}``).
+    ``overrides`` are scenario keyword overrides (e.g. ``{"metric": {"travel_time": "frozen"}}``).
     """
     import numpy as np
 
@@ -288,7 +288,7 @@ def main(argv: list[str] | None = None) -> int:
             name=f"flowcov batched (B={batches[-1]}, still_water, 32², {threads} threads)",
         )
     # the default with the current frozen at t over each trip (docs/model.md §4's other reading; no fixed point)
-    frozen_metric = {"metric": {"fixed_point_iterations": 0}}
+    frozen_metric = {"metric": {"travel_time": "frozen"}}
     frozen = measure(
         "flowcov",
         "bench_batched",

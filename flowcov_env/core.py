@@ -76,6 +76,11 @@ __all__ = [
 DIVERGENCE_FACTOR = 50.0
 
 
+#: Decision times whose currents and panels :meth:`StepModel.prefetch` computes ahead (the time cache
+#: holds 32 768 entries; about 4 per decision).
+PREFETCH_DECISIONS = 4096
+
+
 @dataclass(frozen=True)
 class StepModel:
     """What a scenario's step needs besides the state, derived once from its config.
@@ -136,8 +141,9 @@ class StepModel:
         return self.config.n_vessels
 
     def prefetch(self) -> None:
-        """Fill the time caches (currents at the RK4 stages, w(t), the partition's panels) for every
-        decision time of an episode at once, for a stateless current; a no-op after the first call.
+        """Fill the time caches (currents at the RK4 stages, w(t), the partition's panels) for the first
+        ``PREFETCH_DECISIONS`` decision times of an episode at once, for a stateless current; a no-op after the
+        first call. Later times are computed when first needed (memory does not grow with ``max_cycles``).
         """
         config = self.config
         if ("prefetched",) in self.cache or not self.use_kernels:
@@ -146,7 +152,7 @@ class StepModel:
         if config.current.state_size != 0:
             return
         times, t = [], 0.0
-        for _ in range(config.max_cycles + 1):  # the clock of an episode, added up as the envs add it
+        for _ in range(min(config.max_cycles, PREFETCH_DECISIONS) + 1):  # the clock, added up as the envs add it
             times.append(t)
             t += config.control_period
         times = np.array(times)
@@ -372,13 +378,32 @@ def partition(
     t: FloatArray,
     parallel: bool = False,
 ) -> CellStatistics:
-    """Labels, masses, centroids, cell costs of B copies (positions (B, n, 2) m, density (B, C), t (B,))."""
+    """Labels, masses, centroids, cell costs of B copies (positions (B, n, 2) m, density (B, C), t (B,)).
+
+    Raises:
+        FloatingPointError: a point of Q has no finite travel cost (a validated scenario's current never
+            beats U, so every point is reachable: anything else is a numerical failure, not a free cell).
+    """
     if model.fast_partition is not None:
-        return model.fast_partition(positions, density_grid, current_state, t, parallel=parallel)
-    config = model.config
-    return partition_statistics(
-        model.grid, positions, density_grid, config.metric, config.current, current_state, t, use_kernel=False
-    )
+        stats = model.fast_partition(positions, density_grid, current_state, t, parallel=parallel)
+    else:
+        config = model.config
+        stats = partition_statistics(
+            model.grid, positions, density_grid, config.metric, config.current, current_state, t, use_kernel=False
+        )
+    return _require_reachable(stats, t)
+
+
+def _require_reachable(stats: CellStatistics, t: FloatArray) -> CellStatistics:
+    """``stats`` unchanged when every grid point has an owner; else a FloatingPointError naming the copy."""
+    if np.any(stats.labels < 0):
+        b = int(np.flatnonzero((stats.labels < 0).any(axis=-1))[0])
+        count = int((stats.labels[b] < 0).sum())
+        raise FloatingPointError(
+            f"the partition of copy {b} at t = {float(t[b]):.6g} s has {count} grid points with no finite travel "
+            "time from any vessel; the travel cost failed numerically"
+        )
+    return stats
 
 
 def distance_outside(model: StepModel, positions: FloatArray) -> FloatArray:
@@ -439,7 +464,7 @@ def costs_without_each(
     reduced = positions[:, None, :, :].repeat(n, axis=1)[:, keep].reshape(batch * n, n - 1, 2)
     repeat = np.repeat(np.arange(batch), n)
     stats = _partition_of(model, n - 1)(reduced, density_grid[repeat], current_state[repeat], t[repeat], parallel)
-    return stats.total_cost.reshape(batch, n)
+    return _require_reachable(stats, t[repeat]).total_cost.reshape(batch, n)
 
 
 def _partition_of(model: StepModel, n_vessels: int):

@@ -179,5 +179,8 @@ def test_the_difference_reward_is_each_vessels_marginal_cost(scenario):
             use_kernel=False,
         ).total_cost[0]
         expected = (without - infos[agent]["coverage_cost"]) / env.cost_reference
-        assert rewards[agent] == pytest.approx(expected, rel=1e-9, abs=1e-12)
+        # the kernel's exact travel times are certified to metric.tolerance (relative); costs are squared times
+        warped = env.config.metric.kind == "warped" and not env.config.current.mean_is_present
+        slack = 2.5 * env.config.metric.tolerance * 2 * without / env.cost_reference if warped else 1e-12
+        assert rewards[agent] == pytest.approx(expected, rel=1e-9, abs=slack)
         assert rewards[agent] > 0.0  # a vessel always helps

@@ -263,9 +263,9 @@ def test_local_views_from_the_kernel_equal_the_numpy_reference(kind):
     measured[0] = (1.2, 0.0)  # faster than U = 1 m/s: points against the flow are unreachable
     centres, sigmas = _basis()
     density = np.stack([mixture_density(grid.points, centres, sigmas, rng.uniform(0.2, 1.0, 9)) for _ in range(n)])
-    metric = MetricConfig(kind=kind, speed=1.0, fixed_point_iterations=3)
+    metric = MetricConfig(kind=kind, speed=1.0)
     view = local_partition(positions, measured, metric, grid, density)
-    frozen = MetricConfig(kind=kind, speed=1.0, fixed_point_iterations=0)
+    frozen = MetricConfig(kind=kind, speed=1.0, travel_time="frozen")
     reference = cell_statistics(
         travel_cost(positions, grid.points, frozen, FrozenUniformCurrent(), measured, 0.0),
         density,

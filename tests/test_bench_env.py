@@ -36,9 +36,9 @@ def test_batched_benchmark_passes_scenario_overrides_to_the_env(monkeypatch):
 
     monkeypatch.setattr(batched, "BatchedFlowCoverageEnv", Recording)
     result = bench_batched(
-        num_envs=2, grid_cells=8, seconds=0.05, warmup_s=0.0, overrides={"metric": {"fixed_point_iterations": 0}}
+        num_envs=2, grid_cells=8, seconds=0.05, warmup_s=0.0, overrides={"metric": {"travel_time": "frozen"}}
     )
     assert result.batch == 2 and result.env_steps_per_s > 0.0
-    assert built[0].metric.fixed_point_iterations == 0 and built[0].metric.kind == "warped"
+    assert built[0].metric.travel_time == "frozen" and built[0].metric.kind == "warped"
     with pytest.raises(ValueError, match="fixed_point_iteration"):
         bench_batched(num_envs=2, grid_cells=8, seconds=0.05, overrides={"metric": {"fixed_point_iteration": 0}})

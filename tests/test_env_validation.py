@@ -139,3 +139,16 @@ def test_numerical_blow_up_can_truncate_with_a_flag():
     assert all(np.all(np.isfinite(o)) for o in observations.values())
     assert all(np.isfinite(r) for r in rewards.values())
     assert e.agents == []
+
+
+def test_a_long_episode_does_not_prefetch_its_whole_clock():
+    """The time cache ahead of an episode is bounded, whatever ``max_cycles`` is (it once grew ~0.74 KB per
+    decision and a 10⁷-decision episode failed to allocate in ``reset``).
+    """
+    from flowcov_env.core import PREFETCH_DECISIONS
+
+    long_env = parallel_env(scenario="default", max_cycles=500_000, grid_cells=16)
+    long_env.reset(seed=0)
+    cache = long_env.simulation.model.cache
+    assert len(cache) <= 4 * (PREFETCH_DECISIONS + 1)
+    long_env.step({a: np.zeros(2) for a in long_env.agents})

@@ -180,7 +180,7 @@ def test_unreachable_points_cost_infinity_and_are_left_out():
     costs = travel_cost(
         positions,
         grid.points,
-        MetricConfig("warped", speed=1.0, fixed_point_iterations=0),
+        MetricConfig("warped", speed=1.0, travel_time="frozen"),
         ConstantCurrent((2.0, 0.0)),
         NO_STATE,
         0.0,
@@ -254,7 +254,7 @@ def test_grid_cost_agrees_with_independent_quadrature(metric_kind):
         def cost_of(p, q):
             return ((q - p) ** 2).sum(-1)
     else:
-        metric, current = MetricConfig("warped", speed=speed, fixed_point_iterations=0), ConstantCurrent(tuple(w))
+        metric, current = MetricConfig("warped", speed=speed, travel_time="frozen"), ConstantCurrent(tuple(w))
 
         def cost_of(p, q):
             # textbook root of (U² − ‖w‖²)T² + 2(d·w)T − ‖d‖² = 0, not the code's cancellation-free form

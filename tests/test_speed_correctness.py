@@ -47,10 +47,10 @@ def _positions(rng, region, batch, n, spread=0.3):
     return positions
 
 
-def _assert_stats_close(fast, reference):
+def _assert_stats_close(fast, reference, cost_rtol=COST_RTOL):
     np.testing.assert_array_equal(fast.labels, reference.labels)
     np.testing.assert_allclose(
-        fast.cell_costs, reference.cell_costs, rtol=COST_RTOL, atol=1e-12 * reference.cell_costs.max()
+        fast.cell_costs, reference.cell_costs, rtol=cost_rtol, atol=1e-12 * reference.cell_costs.max()
     )
     np.testing.assert_allclose(fast.masses, reference.masses, rtol=1e-12, atol=1e-15)
     np.testing.assert_allclose(fast.centroids, reference.centroids, rtol=1e-12, atol=1e-9)
@@ -67,14 +67,18 @@ CURRENTS = {
 }
 
 
-@pytest.mark.parametrize("iterations", [0, 1, 3, 6])
+@pytest.mark.parametrize(("reading", "tolerance"), [("frozen", 1e-6), ("exact", 1e-6), ("exact", 1e-9)])
 @pytest.mark.parametrize("name", sorted(CURRENTS))
-def test_warped_partition_matches_the_reference(name, iterations):
+def test_warped_partition_matches_the_reference(name, reading, tolerance):
+    """The kernel against the numpy reference: the frozen reading to rounding; the exact one (the kernel's
+    certified fixed point against the bracketed root) to the tolerance, costs being squared times.
+    """
     current = CURRENTS[name]
     speed = 3.0 if name == "zuo2016" else 1.0
     region = (0.0, 60.0, 0.0, 40.0)
     grid = Grid(region, 32, 24)
-    metric = MetricConfig("warped", speed=speed, fixed_point_iterations=iterations)
+    metric = MetricConfig("warped", speed=speed, travel_time=reading, tolerance=tolerance)
+    cost_rtol = COST_RTOL if reading == "frozen" else max(COST_RTOL, 2.0 * tolerance * (1.0 + tolerance))
     rng = np.random.default_rng(7)
     positions = _positions(rng, region, 4, 7)
     density = rng.uniform(0.1, 1.0, size=(4, grid.n_cells))
@@ -90,7 +94,7 @@ def test_warped_partition_matches_the_reference(name, iterations):
             grid.cell_area,
             positions,
         )
-        _assert_stats_close(fast, reference)
+        _assert_stats_close(fast, reference, cost_rtol)
 
 
 def test_euclidean_partition_matches_the_reference():
@@ -134,7 +138,7 @@ def test_per_copy_clocks_and_a_stochastic_current():
 
 def test_a_current_faster_than_the_vessel_falls_back_to_the_reference():
     grid = Grid((0.0, 10.0, 0.0, 10.0), 16, 16)
-    metric = MetricConfig("warped", speed=1.0, fixed_point_iterations=2)
+    metric = MetricConfig("warped", speed=1.0)
     current = ConstantCurrent((2.0, 0.0))
     positions = np.array([[[8.0, 5.0], [2.0, 2.0]]])
     density = np.ones((1, grid.n_cells))

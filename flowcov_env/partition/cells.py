@@ -100,6 +100,9 @@ def cell_statistics(
 ) -> CellStatistics:
     """Partition, masses, centroids and H from travel costs.
 
+    Raises:
+        FloatingPointError: a cost is NaN (+inf is an unreachable point, kept out of every cell).
+
     Args:
         costs: (*batch, n, C) f(p_i, q) at the grid points.
         density: (*batch, C) the true φ, or (*batch, n, C) one estimate φ̂_i per vessel, (17).
@@ -107,6 +110,9 @@ def cell_statistics(
         cell_area: m² per grid point.
         positions: (*batch, n, 2) vessel positions, m (the centroid of an empty cell).
     """
+    if np.isnan(costs).any():
+        vessel = int(np.flatnonzero(np.isnan(costs).reshape(-1, *costs.shape[-2:]).any(axis=(0, 2)))[0])
+        raise FloatingPointError(f"travel costs of vessel {vessel} are NaN; a cost is a number or +inf (unreachable)")
     n_vessels = costs.shape[-2]
     labels, own_cost = assign_cells(costs)
     batch_shape = labels.shape[:-1]

@@ -2,11 +2,12 @@
 
 :func:`partition_statistics` returns the same :class:`~flowcov_env.partition.CellStatistics` as
 ``cell_statistics(travel_cost(...), ...)`` (the numpy reference, which it falls back to where the kernel
-does not apply: no numba, per-vessel densities, or a copy whose mean current
-the panels cannot represent to ``PANEL_TOLERANCE``). Differences to the reference are rounding in the
-Euclidean case and, for the warped metric, the panel fit of the mean current m(τ) = D(τ)/τ, which is
-checked at every call to within ``PANEL_TOLERANCE`` × U (so travel times agree to about that relative
-precision).
+does not apply: no numba, per-vessel densities, a copy whose mean current the panels cannot represent to
+``PANEL_TOLERANCE``, or one where the fixed point of the exact travel time does not provably contract).
+Differences to the reference are rounding in the Euclidean case and the frozen reading; for the exact
+reading the kernel's fixed point stops where its certified error bound meets ``MetricConfig.tolerance``
+(relative), while the reference brackets the root to rounding, and the panels fit the mean current
+m(τ) = D(τ)/τ to within ``PANEL_TOLERANCE`` × U (checked at every call).
 
 All inputs carry a leading batch axis ``B`` (``B = 1`` for a single environment).
 """
@@ -125,10 +126,9 @@ class _Tables:
     band_up: FloatArray  # (B, J + 1) 1/(1 − η) per band row, margin included
     band_dn: FloatArray  # (B, J + 1) 1/(1 + η) per band row
     mean_bounds: FloatArray  # (B, 2) W ≥ every ‖m̃‖ (m/s) and ≥ every ‖dm̃/dτ‖ (m/s²) over the table
-    iterations: int  # fixed-point iterations the kernel runs
 
     def take(self, index: NDArray[np.int64]) -> _Tables:
-        return _Tables(*(getattr(self, name)[index] for name in _FIELDS), self.iterations)
+        return _Tables(*(getattr(self, name)[index] for name in _FIELDS))
 
 
 def _bands(speed: float, w0_norm: FloatArray, eps_cum: FloatArray, bound: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -181,9 +181,8 @@ class FastPartition:
         self.warped = metric.kind == "warped"
         self.speed = float(metric.speed)
         self.speed_bound = float(speed_bound) if math.isfinite(speed_bound) else math.inf
-        self.iterations = int(metric.fixed_point_iterations)
-        if current.mean_is_present:
-            self.iterations = 0  # D(T)/T = w(t): the fixed point is the frozen-current time
+        # D(T)/T = w(t) for a current held at its present value: the exact time is the frozen one
+        self.iterate = self.warped and not metric.frozen and not current.mean_is_present
         slowest = self.speed - min(self.speed_bound, 0.999 * self.speed)
         self.delta = 2.5 * self.layout.radius / slowest
         box = self.layout
@@ -212,7 +211,6 @@ class FastPartition:
                     np.ones((batch, 1)),
                     np.ones((batch, 1)),
                     np.zeros((batch, 2)),
-                    0,
                 )
                 self._cache.put(key, tables)
             return tables
@@ -224,9 +222,9 @@ class FastPartition:
         parts = [self._cached(float(value), n_panels) for value in times]
         if len(parts) == 1:
             part = parts[0]
-            return _Tables(*(np.repeat(getattr(part, f), batch, axis=0) for f in _FIELDS), part.iterations)
+            return _Tables(*(np.repeat(getattr(part, f), batch, axis=0) for f in _FIELDS))
         stacked = _stack(parts)
-        return _Tables(*(getattr(stacked, f)[inverse] for f in _FIELDS), stacked.iterations)
+        return _Tables(*(getattr(stacked, f)[inverse] for f in _FIELDS))
 
     def prefetch(self, times: FloatArray) -> None:
         """Fit and cache the tables of a stateless current at ``times`` (s) in one vectorised pass."""
@@ -251,7 +249,7 @@ class FastPartition:
         """
         tables = self._fit_delta(current_state, t, n_panels, self.delta)
         for halving in range(1, 4):
-            failed = np.flatnonzero(~tables.panel_ok.all(axis=1)) if self.iterations else np.zeros(0, np.int64)
+            failed = np.flatnonzero(~tables.panel_ok.all(axis=1)) if self.iterate else np.zeros(0, np.int64)
             if not failed.size:
                 break
             finer = self._fit_delta(current_state[failed], t[failed], n_panels * 2**halving, self.delta / 2**halving)
@@ -265,7 +263,7 @@ class FastPartition:
         w0_norm = np.sqrt(w0[:, 0] ** 2 + w0[:, 1] ** 2)
         bound = np.maximum(self.speed_bound, w0_norm)
         delta = np.full(batch, step)
-        if self.iterations == 0:  # T is the frozen-current time itself: the bands are the rounding margin only
+        if not self.iterate:  # T is the frozen-current time itself: the bands are the rounding margin only
             up = np.full((batch, 1), 1.0 + kernels.BOUND_MARGIN)
             dn = np.full((batch, 1), 1.0 - kernels.BOUND_MARGIN)
             return _Tables(
@@ -277,7 +275,6 @@ class FastPartition:
                 up,
                 dn,
                 np.stack([w0_norm, np.zeros(batch)], axis=1),
-                0,
             )
         centres = (np.arange(n_panels) + 1.0) * step
         durations = (centres[:, None] + step * _SAMPLES[None, :]).ravel()  # (J · (2NC + 1),)
@@ -315,7 +312,6 @@ class FastPartition:
             up,
             dn,
             np.stack([bound, slope], axis=1),
-            self.iterations,
         )
 
     # ------------------------------------------------------------------ partition
@@ -380,7 +376,7 @@ class FastPartition:
             density,
             grid.cell_area,
             self.speed,
-            tables.iterations,
+            self.metric.tolerance,
             tables.w0,
             tables.panels,
             tables.panel_ok,
@@ -401,7 +397,9 @@ class FastPartition:
         ), status
 
     def _redo(self, stats, status, failed, positions, density, current_state, t, parallel):
-        """Copies the kernel could not finish: a longer panel table, else the numpy reference."""
+        """Copies the kernel could not finish: a longer panel table, else the numpy reference (which solves
+        the exact travel time by bracketing where the fixed point does not provably contract).
+        """
         fields = ("labels", "masses", "centroids", "cell_costs", "unreachable_mass")
         out_of_table = failed[(status[failed] & kernels.STATUS_OUT_OF_TABLE) != 0]
         if out_of_table.size and self.warped:
@@ -452,7 +450,7 @@ def _stack(parts: list[_Tables]) -> _Tables:
         if name in fills:
             values = [_pad(v, width + (name in ("band_up", "band_dn")), fills[name]) for v in values]
         arrays[name] = np.concatenate(values)
-    return _Tables(**arrays, iterations=parts[0].iterations)
+    return _Tables(**arrays)
 
 
 def _merge(tables: _Tables, finer: _Tables, rows: NDArray[np.int64]) -> _Tables:
@@ -474,7 +472,7 @@ def _merge(tables: _Tables, finer: _Tables, rows: NDArray[np.int64]) -> _Tables:
         a = a.copy()
         a[rows] = b
         out[name] = a
-    return _Tables(**out, iterations=tables.iterations)
+    return _Tables(**out)
 
 
 def partition_statistics(
@@ -505,8 +503,14 @@ def partition_statistics(
         use_kernel: False forces the numpy reference.
     """
     positions = np.asarray(positions, dtype=np.float64)
+    if positions.ndim != 3 or positions.shape[-1] != 2:
+        raise ValueError(f"positions must have shape (B, n, 2) in m, got {positions.shape}")
+    if not np.all(np.isfinite(positions)):
+        raise ValueError("positions must be finite (m); got NaN or inf")
     batch = positions.shape[0]
     t_arr = np.broadcast_to(np.asarray(t, dtype=np.float64), (batch,))
+    if not np.all(np.isfinite(t_arr)):
+        raise ValueError(f"t must be finite (s), got {t}")
     if not (use_kernel and HAVE_NUMBA):
         return _reference(grid, positions, density, metric, current, current_state, t_arr)
     engine = FastPartition(grid, positions.shape[1], metric, current, speed_bound, tile_cells)

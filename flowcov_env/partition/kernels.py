@@ -86,6 +86,10 @@ STATUS_OK = 0
 STATUS_OUT_OF_TABLE = 1
 STATUS_BAD_PANEL = 2
 STATUS_PANEL_RANGE = 4
+STATUS_NO_CONTRACTION = 8
+
+#: Most fixed-point iterations a tile may need before its copy goes to the bracketed reference instead.
+MAX_ITERATIONS = 40
 
 
 @njit(inline="always")
@@ -320,6 +324,32 @@ def _not_ruled_out(size, px, py, centre_x, centre_y, radius_sq, point_list, c):
     return m
 
 
+@njit(inline="always")
+def _iterations_needed(candidates, n_cand, lo, hi, contraction_rate, floor, tolerance):
+    """Fixed-point iterations k after which every candidate's iterate is within ``tolerance``·max(lo, floor)
+    of its exact time: L^k·(hi − lo) ≤ that, L = hi·rate (module docstring). −1 when a candidate's map does
+    not provably contract (L ≥ 1) or needs more than MAX_ITERATIONS.
+    """
+    needed = 0
+    for c in range(n_cand):
+        i = candidates[c]
+        gap = hi[i] - lo[i]
+        target = tolerance * max(lo[i], floor)
+        if gap <= target:
+            continue
+        rate = hi[i] * contraction_rate
+        if not rate < 1.0:
+            return -1
+        k = 0
+        while gap > target:
+            gap *= rate
+            k += 1
+            if k > MAX_ITERATIONS:
+                return -1
+        needed = max(needed, k)
+    return needed
+
+
 @njit(fastmath={"contract"})
 def _partition_one(
     b,
@@ -333,7 +363,7 @@ def _partition_one(
     density,
     cell_area,
     speed,
-    iterations,
+    tolerance,
     w0,
     panels,
     panel_ok,
@@ -399,7 +429,8 @@ def _partition_one(
     prune = w0n < speed
     lipschitz = 1.0 / (speed - w0n) if prune else math.inf
     inv_fast = 1.0 / (speed + w0n)
-    iterate = iterations > 0
+    iterate = copy_panels > 0  # the copy has mean-current panels: the exact time, by the fixed point
+    iterations = 0
     mean_bound = mean_bounds[b, 0]
     slope_bound = mean_bounds[b, 1]
     # |dΦ̃/dτ| ≤ Φ̃·|m̃′|/(U − W): the contraction of the fixed point per second of travel time
@@ -463,6 +494,13 @@ def _partition_one(
                     likeliest = n_cand
                 candidates[n_cand] = i
                 n_cand += 1
+        if iterate:
+            iterations = _iterations_needed(
+                candidates, n_cand, lo, hi, contraction_rate, tile_radius[tile] / speed, tolerance
+            )
+            if iterations < 0:  # the fixed point need not converge here: the caller uses the bracketed solve
+                flags |= STATUS_NO_CONTRACTION
+                iterations = 0
         # the likeliest owner's final time everywhere
         owner = candidates[likeliest]
         for k in range(size):
@@ -690,7 +728,7 @@ def partition_serial(
     density,
     cell_area,
     speed,
-    iterations,
+    tolerance,
     w0,
     panels,
     panel_ok,
@@ -722,7 +760,7 @@ def partition_serial(
             density,
             cell_area,
             speed,
-            iterations,
+            tolerance,
             w0,
             panels,
             panel_ok,
@@ -754,7 +792,7 @@ def partition_parallel(
     density,
     cell_area,
     speed,
-    iterations,
+    tolerance,
     w0,
     panels,
     panel_ok,
@@ -791,7 +829,7 @@ def partition_parallel(
                 density,
                 cell_area,
                 speed,
-                iterations,
+                tolerance,
                 w0,
                 panels,
                 panel_ok,

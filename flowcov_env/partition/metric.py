@@ -2,9 +2,18 @@
 
 A vessel at p that heads straight for q at through-water speed U while a uniform current drifts it by
 D(T) = ∫_t^{t+T} w dτ arrives when ‖(q − p) − D(T)‖ = U·T. For a constant w this is the quadratic
-(U² − ‖w‖²)T² + 2(d·w)T − ‖d‖² = 0 with d = q − p, solved in closed form; for a time-varying w the mean
-current over the trip, w̄ = D(T)/T, depends on T and the fixed point T ← T(d, D(T)/T) is iterated from the
-current frozen at t. Points a vessel cannot reach (U ≤ ‖w‖ against the flow) cost +inf.
+(U² − ‖w‖²)T² + 2(d·w)T − ‖d‖² = 0 with d = q − p, solved in closed form (:func:`travel_time`). For a
+time-varying w there are two readings (``MetricConfig.travel_time``):
+
+* ``"exact"``: the root of g(T) = U·T − ‖d − D(T)‖. While U beats the current, g′ ≥ U − ‖w‖ > 0, so g is
+  strictly increasing from g(0) = −‖d‖ and the root is unique; :func:`exact_travel_time` brackets it and
+  closes the bracket (Illinois regula falsi), the reference. The compiled path iterates the fixed point
+  T ← T(d, D(T)/T) instead, as many times as its certified error bound needs to meet ``tolerance``, and
+  hands a copy to the reference wherever the fixed point does not provably contract (a current that turns
+  fast within a trip: there the plain fixed point may not converge at all).
+* ``"frozen"``: the current held at its value w(t) when the vessel decides: the closed form at w(t).
+
+Points a vessel cannot reach (U ≤ ‖w‖ against the flow) cost +inf.
 """
 
 from __future__ import annotations
@@ -16,11 +25,19 @@ import numpy as np
 from numpy.typing import NDArray
 
 from flowcov_env.currents import CurrentField
+from flowcov_env.validation import check_fields, require
 
 FloatArray = NDArray[np.float64]
 MetricName = Literal["euclidean", "warped"]
+TravelTimeReading = Literal["exact", "frozen"]
 
-__all__ = ["MetricConfig", "travel_time", "warped_travel_time", "travel_cost"]
+__all__ = ["MetricConfig", "travel_time", "exact_travel_time", "warped_travel_time", "travel_cost"]
+
+#: Least ``MetricConfig.tolerance``: ten times the compiled path's fit of the mean current (1e-10·U).
+MIN_TOLERANCE = 1e-9
+
+#: Closing iterations :func:`exact_travel_time` allows before it reports that the root was not found.
+MAX_BRACKET_STEPS = 200
 
 
 @dataclass(frozen=True)
@@ -30,22 +47,27 @@ class MetricConfig:
     Attributes:
         kind: ``"euclidean"`` (f = ‖q − p‖², (5)) or ``"warped"`` (f = c′², c′ = U·T, (8)–(10)).
         speed: U, the through-water speed the metric assumes, m/s (> 0; must beat the current).
-        fixed_point_iterations: refinements of T with the mean current over the trip; 0 freezes w at t.
+        travel_time: ``"exact"`` (the root of U·T = ‖d − D(T)‖ over the trip's actual current) or
+            ``"frozen"`` (the current held at its value when the vessel decides); the same for a steady current.
+        tolerance: bound of the relative error of an exact travel time T (of the time to cross a partition
+            tile at U, where T is shorter), in [1e-9, 1e-2] (the compiled path's panels fit the mean current to
+            1e-10·U).
     """
 
     kind: MetricName = "euclidean"
     speed: float = 1.0
-    fixed_point_iterations: int = 3
+    travel_time: TravelTimeReading = "exact"
+    tolerance: float = 1e-6
 
     def __post_init__(self) -> None:
-        if self.kind not in ("euclidean", "warped"):
-            raise ValueError(f"MetricConfig.kind must be 'euclidean' or 'warped', got {self.kind!r}")
-        if not (np.isfinite(self.speed) and self.speed > 0):
-            raise ValueError(f"MetricConfig.speed must be a positive number of m/s, got {self.speed}")
-        if not 0 <= self.fixed_point_iterations <= 50:
-            raise ValueError(
-                f"MetricConfig.fixed_point_iterations must be in [0, 50], got {self.fixed_point_iterations}"
-            )
+        check_fields(self)
+        require(self, self.speed > 0, "speed", "> 0 m/s")
+        require(self, MIN_TOLERANCE <= self.tolerance <= 1e-2, "tolerance", f"in [{MIN_TOLERANCE:g}, 1e-2]")
+
+    @property
+    def frozen(self) -> bool:
+        """Whether the travel time holds the current at its value at the decision time."""
+        return self.travel_time == "frozen"
 
 
 def travel_time(offset: FloatArray, current: FloatArray, speed: float) -> FloatArray:
@@ -67,6 +89,78 @@ def travel_time(offset: FloatArray, current: FloatArray, speed: float) -> FloatA
     return np.where(dd == 0.0, 0.0, times)
 
 
+def _present_current(current: CurrentField, current_state: FloatArray, t: float | FloatArray, ndim: int) -> FloatArray:
+    """w(t), shaped to broadcast against offsets of ``ndim`` axes."""
+    w_now = current.uniform_velocity(current_state, t)
+    return w_now.reshape(w_now.shape[:-1] + (1,) * (ndim - w_now.ndim) + (2,))
+
+
+def exact_travel_time(
+    offset: FloatArray,
+    current: CurrentField,
+    current_state: FloatArray,
+    t: float | FloatArray,
+    speed: float,
+    rtol: float = 4e-15,
+) -> FloatArray:
+    """T solving ‖d − D(T)‖ = U·T for a uniform time-varying current, by a bracketed solve (docs/model.md §4).
+
+    ``offset`` is (*batch, ..., 2) with the current's batch shape leading; returns (*batch, ...) s. The bracket
+    starts at [0, T₀] (T₀ the frozen-current time, or ‖d‖/U) and doubles its upper end until g(T) =
+    U·T − ‖d − D(T)‖ ≥ 0 there; the Illinois variant of regula falsi then closes it to ``rtol`` relative.
+    While U exceeds ‖w‖ over the trip the root is unique (g is strictly increasing). A point whose bracket
+    never closes (U ≤ ‖w‖ against the flow) is unreachable: +inf.
+
+    Raises:
+        FloatingPointError: the current's displacement is not finite, or a bracket did not close.
+    """
+    offset = np.asarray(offset, dtype=np.float64)
+    dd = np.sqrt(np.einsum("...k,...k->...", offset, offset))
+    if current.mean_is_present:  # D(T) = T·w(t): the closed form is the root
+        return travel_time(offset, _present_current(current, current_state, t, offset.ndim), speed)
+
+    def residual(times: FloatArray) -> FloatArray:
+        drift = current.displacement(current_state, t, times)
+        if not np.all(np.isfinite(drift)):
+            raise FloatingPointError(f"{type(current).__name__}.displacement is not finite over the trip")
+        gap = offset - drift
+        return speed * times - np.sqrt(np.einsum("...k,...k->...", gap, gap))
+
+    frozen = travel_time(offset, _present_current(current, current_state, t, offset.ndim), speed)
+    high = np.where(np.isfinite(frozen) & (frozen > 0.0), frozen, dd / speed)
+    g_high = residual(high)
+    for _ in range(64):  # ‖D(T)‖ ≤ max‖w‖·T: the doubling stops once U·T beats that
+        short = (g_high < 0.0) & (dd > 0.0)
+        if not short.any():
+            break
+        high = np.where(short, 2.0 * high, high)
+        g_high = np.where(short, residual(high), g_high)
+    reachable = (g_high >= 0.0) | (dd == 0.0)
+    low = np.zeros_like(high)
+    g_low = -dd
+    side = np.zeros(high.shape, dtype=np.int8)  # the end that moved last (Illinois: halve the other's g)
+    guess = high.copy()
+    for _ in range(MAX_BRACKET_STEPS):
+        open_ = reachable & (high - low > rtol * high) & (dd > 0.0)
+        if not open_.any():
+            break
+        with np.errstate(divide="ignore", invalid="ignore"):
+            guess = np.where(open_, high - g_high * (high - low) / (g_high - g_low), guess)
+        guess = np.where(open_ & ~((guess > low) & (guess < high)), 0.5 * (low + high), guess)
+        g_guess = np.where(open_, residual(np.where(open_, guess, high)), 0.0)
+        up = open_ & (g_guess < 0.0)
+        down = open_ & (g_guess >= 0.0)
+        g_high = np.where(up & (side == -1), 0.5 * g_high, g_high)
+        g_low = np.where(down & (side == 1), 0.5 * g_low, g_low)
+        low, g_low = np.where(up, guess, low), np.where(up, g_guess, g_low)
+        high, g_high = np.where(down, guess, high), np.where(down, g_guess, g_high)
+        side = np.where(up, np.int8(-1), np.where(down, np.int8(1), side))
+    else:
+        raise FloatingPointError(f"the travel-time bracket did not close in {MAX_BRACKET_STEPS} steps")
+    times = np.where(reachable, 0.5 * (low + high), np.inf)
+    return np.where(dd == 0.0, 0.0, times)
+
+
 def warped_travel_time(
     offset: FloatArray,
     current: CurrentField,
@@ -75,12 +169,13 @@ def warped_travel_time(
     speed: float,
     iterations: int,
 ) -> FloatArray:
-    """T solving ‖d − D(T)‖ = U·T for a uniform time-varying current, by the fixed point of docs/model.md §4.
+    """The k-th fixed-point iterate T_k = T(d, D(T_{k−1})/T_{k−1}) from the frozen-current time T₀.
 
+    The iterates the compiled partition runs (its certified error bound decides k); with enough iterations
+    they converge to :func:`exact_travel_time` where the map contracts, and may not converge elsewhere.
     ``offset`` is (*batch, ..., 2) with the current's batch shape leading; returns (*batch, ...) s.
     """
-    w_now = current.uniform_velocity(current_state, t)
-    w_now = w_now.reshape(w_now.shape[:-1] + (1,) * (offset.ndim - w_now.ndim) + (2,))
+    w_now = _present_current(current, current_state, t, offset.ndim)
     times = travel_time(offset, w_now, speed)
     for _ in range(iterations):
         finite = np.isfinite(times) & (times > 0.0)
@@ -102,10 +197,14 @@ def travel_cost(
 ) -> FloatArray:
     """f(p_i, q) for every vessel and grid point: (*batch, n, C) from positions (*batch, n, 2), points (C, 2).
 
-    Euclidean: ‖q − p‖² (m²). Warped: c′² = (U·T)² (m²), +inf where unreachable.
+    Euclidean: ‖q − p‖² (m²). Warped: c′² = (U·T)² (m²) with T exact or frozen as ``metric`` says, +inf
+    where unreachable.
     """
     offset = points[None, :, :] - positions[..., :, None, :]
     if metric.kind == "euclidean":
         return np.einsum("...k,...k->...", offset, offset)
-    times = warped_travel_time(offset, current, current_state, t, metric.speed, metric.fixed_point_iterations)
+    if metric.frozen:
+        times = travel_time(offset, _present_current(current, current_state, t, offset.ndim), metric.speed)
+    else:
+        times = exact_travel_time(offset, current, current_state, t, metric.speed)
     return (metric.speed * times) ** 2
