@@ -28,8 +28,11 @@ A PettingZoo-style view of the same step, dicts of agent → (B, ...) arrays, is
 SB3 ``VecEnv`` (one row per vessel per copy) is :class:`flowcov_env.sb3_vec_env.FlowCoverageVecEnv`.
 
 Both envs step through one :class:`~flowcov_env.simulation.Simulation`; the single env is its B = 1 view.
-Differences to the single env: actions are refused as a whole ((B, n, 2) finite, clipped to [−1, 1]);
-rendering is not offered (render one copy with the single env and the same seed).
+Differences to the single env: actions are refused as a whole ((B, n, 2) finite, clipped to [−1, 1]; not a
+dict, that is :meth:`step_dict`; booleans, complex numbers, strings and objects are refused with
+:class:`~flowcov_env.simulation.InputTypeError`, as in the single env); rendering is not offered (render one
+copy with the single env and the same seed). Every method and property that reads the copies' state
+raises ``RuntimeError`` before :meth:`reset`.
 """
 
 from __future__ import annotations
@@ -45,7 +48,7 @@ from flowcov_env.core import StepModel
 from flowcov_env.env import resolve_config
 from flowcov_env.partition import CellStatistics
 from flowcov_env.scenarios import ScenarioConfig
-from flowcov_env.simulation import Simulation, validate_action_array
+from flowcov_env.simulation import InputTypeError, Simulation, real_array, validate_action_array, validate_seed
 
 FloatArray = NDArray[np.float64]
 
@@ -74,7 +77,9 @@ class BatchedFlowCoverageEnv:
         parallel: bool | None = None,
         **overrides: Any,
     ) -> None:
-        if isinstance(num_envs, bool) or not (isinstance(num_envs, (int, np.integer)) and num_envs >= 1):
+        if isinstance(num_envs, (bool, np.bool_)) or not isinstance(num_envs, (int, np.integer)):
+            raise InputTypeError(f"num_envs must be an integer ≥ 1, got {type(num_envs).__name__} {num_envs!r}")
+        if num_envs < 1:
             raise ValueError(f"num_envs must be an integer ≥ 1, got {num_envs!r}")
         self.num_envs = int(num_envs)
         self.config: ScenarioConfig = resolve_config(scenario, max_cycles, overrides)
@@ -91,7 +96,6 @@ class BatchedFlowCoverageEnv:
         self.single_observation_space = spaces.Box(*self.observation_layout.bounds(), dtype=np.float32)
         self.single_action_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
         self.state_space = spaces.Box(*self.state_layout.bounds(), dtype=np.float32)
-        self._started = False
 
     # ------------------------------------------------------------------ spaces
     def observation_space(self, agent: str) -> spaces.Box:
@@ -104,28 +108,31 @@ class BatchedFlowCoverageEnv:
     def reset(
         self, seed: int | Sequence[int | None] | None = None, options: dict | None = None
     ) -> tuple[NDArray[np.float32], dict[str, Any]]:
-        """Reset every copy: ``seed`` s seeds copy k with s + k; a list gives one seed (or None) per copy."""
+        """Reset every copy: ``seed`` s (an int ≥ 0) seeds copy k with s + k; a list gives one seed (or None) per
+        copy; None continues every copy's generator.
+        """
         self.simulation.reset(self._seeds(seed))
-        self._started = True
         none = np.zeros(self.num_envs, dtype=bool)
         return self.simulation.observe(), {**self.simulation.infos(none), "done": none}
 
     def _seeds(self, seed: int | Sequence[int | None] | None) -> list[int | None]:
+        """One validated seed (or None) per copy, from ``reset``'s ``seed``."""
         if seed is None:
             return [None] * self.num_envs
-        if isinstance(seed, (int, np.integer)) and not isinstance(seed, bool):
-            return [int(seed) + k for k in range(self.num_envs)]
-        seeds = list(seed)
-        if len(seeds) != self.num_envs:
-            raise ValueError(f"seed must be an int or a list of {self.num_envs} seeds, got {len(seeds)}")
-        return seeds
+        expected = f"an int ≥ 0, None or a list of {self.num_envs} seeds (one per copy)"
+        if isinstance(seed, (list, tuple)) or (isinstance(seed, np.ndarray) and seed.ndim == 1):
+            seeds = list(seed)
+            if len(seeds) != self.num_envs:
+                raise ValueError(f"seed must be {expected}, got a list of {len(seeds)} seeds")
+            return [validate_seed(s, f"seed[{k}]") for k, s in enumerate(seeds)]
+        first = validate_seed(seed, "seed", expected)
+        return [first + k for k in range(self.num_envs)]
 
     def step(
         self, actions: FloatArray
     ) -> tuple[NDArray[np.float32], FloatArray, NDArray[np.bool_], NDArray[np.bool_], dict[str, Any]]:
         """One env step of every copy; ``actions`` (B, n, 2) in [−1, 1] (clipped; NaN/inf refused)."""
-        if not self._started:
-            raise RuntimeError("call reset() before step()")
+        self.simulation.require_episode("step()")
         B, n = self.num_envs, self.n_agents
         action = validate_action_array(actions, (B, n, 2), self.possible_agents)
         simulation = self.simulation
@@ -149,12 +156,21 @@ class BatchedFlowCoverageEnv:
         """:meth:`step` with PettingZoo-style dicts: agent → (B, 2) actions in, agent → (B, ...) arrays out
         (observations (B, obs_dim), rewards, terminations, truncations (B,)); infos as in :meth:`step`.
         """
+        self.simulation.require_episode("step_dict()")
+        if not isinstance(actions, dict):
+            raise InputTypeError(f"actions must be a dict keyed by agent, got {type(actions).__name__}; see step()")
         missing = [a for a in self.possible_agents if a not in actions]
         extra = [a for a in actions if a not in self.possible_agents]
         if missing or extra:
             raise ValueError(f"actions must have exactly the agents' keys: missing {missing}, unexpected {extra}")
-        stacked = np.stack([np.asarray(actions[a], dtype=np.float64) for a in self.possible_agents], axis=1)
-        obs, rewards, terminated, truncated, infos = self.step(stacked)
+        shape = (self.num_envs, 2)
+        columns = []
+        for agent in self.possible_agents:
+            column = real_array(actions[agent], f"action of {agent!r}")
+            if column.shape != shape:
+                raise ValueError(f"action of {agent!r} must have shape (num_envs, 2) = {shape}, got {column.shape}")
+            columns.append(column)
+        obs, rewards, terminated, truncated, infos = self.step(np.stack(columns, axis=1))
         agents = self.possible_agents
         return (
             {a: obs[:, i] for i, a in enumerate(agents)},
@@ -166,6 +182,7 @@ class BatchedFlowCoverageEnv:
 
     def state(self) -> NDArray[np.float32]:
         """Global state of every copy, (B, state_dim) (the single env's :meth:`state` per row)."""
+        self.simulation.require_episode("state()")
         return self.simulation.state()
 
     def close(self) -> None:
@@ -174,43 +191,50 @@ class BatchedFlowCoverageEnv:
     # ------------------------------------------------------------------ analysis
     @property
     def region(self) -> tuple[float, float, float, float]:
+        """Q = (x_min, x_max, y_min, y_max), m."""
         return self.config.region
 
     @property
     def time(self) -> FloatArray:
         """Each copy's clock, (B,) s."""
-        return self.simulation.time
+        return self._episode("time").time
 
     @property
     def cycle(self) -> NDArray[np.int64]:
         """Control periods elapsed in each copy's episode, (B,)."""
-        return self.simulation.cycle
+        return self._episode("cycle").cycle
 
     @property
     def vessel_states(self) -> tuple[FloatArray, FloatArray]:
         """Copies of η (B, n, 3) and ν (B, n, 3)."""
-        return self.simulation.eta.copy(), self.simulation.nu.copy()
+        simulation = self._episode("vessel_states")
+        return simulation.eta.copy(), simulation.nu.copy()
 
     @property
     def cost_reference(self) -> FloatArray:
         """H_ref per copy, (B,)."""
-        return self.simulation.cost_reference.copy()
+        return self._episode("cost_reference").cost_reference.copy()
 
     @property
     def density_grid(self) -> FloatArray:
         """φ on the grid per copy, (B, C)."""
-        return self.simulation.density
+        return self._episode("density_grid").density
 
     def partition_statistics(self) -> CellStatistics:
         """The batched :class:`~flowcov_env.partition.CellStatistics` of the present state."""
-        return self.simulation.stats
+        return self._episode("partition_statistics()").stats
 
     @property
     def control_effort(self) -> FloatArray:
         """∫ (τ_u/τ_u,max)² + (τ_r/τ_r,max)² dt per vessel so far, (B, n) s."""
-        return self.simulation.effort.copy()
+        return self._episode("control_effort").effort.copy()
 
     @property
     def last_inputs(self) -> FloatArray:
         """Thrust and torque averaged over the last control period, (B, n, 2) in N and N·m."""
-        return self.simulation.last_tau.copy()
+        return self._episode("last_inputs").last_tau.copy()
+
+    def _episode(self, what: str) -> Simulation:
+        """The simulation, once :meth:`reset` has begun the copies' episodes (``RuntimeError`` before)."""
+        self.simulation.require_episode(what)
+        return self.simulation

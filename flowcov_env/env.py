@@ -21,8 +21,11 @@ H(P) = Σ_i ∫_{W_i} f(p_i, q) φ(q) dq with f = c'². All integrals are midpoi
 `grid_cells × grid_cells` grid.
 
 ## Action Space
-`Box(-1, 1, (2,), float32)` per vessel. Values outside [-1, 1] are **clipped**; NaN or inf, complex
-numbers, a wrong shape, and a missing or extra agent key are **refused** with `ValueError`.
+`Box(-1, 1, (2,), float32)` per vessel. Values outside [-1, 1] are **clipped**; NaN or inf, a wrong shape,
+and a missing or extra agent key are **refused** with `ValueError` naming the agent; anything but integers
+and floats (strings, objects, complex numbers, whose imaginary part would be lost, and booleans, which are a
+mask rather than an action) with `flowcov_env.env.InputTypeError` (a `TypeError` that is also a
+`ValueError`). Every method and property that reads the episode raises `RuntimeError` before `reset()`.
 
 | `action_mode`        | index 0                                        | index 1                                   |
 |----------------------|------------------------------------------------|-------------------------------------------|
@@ -99,8 +102,11 @@ and a stochastic current's state are drawn from the same seeded generator, `rese
 No termination. Truncation after `max_cycles` control periods (every agent at once): `env.max_cycles` is
 the number of steps, `max_cycles / (waypoint.hold / control_period)` in waypoint mode. A non-finite or
 diverging state (|u|, |v| over 50 × the full-thrust speed) raises `SimulationError` before any state is
-changed, or, with `on_numerical_failure="truncate"`, ends the episode keeping the last good state, with
-`infos[a]["numerical_failure"] = True` and the message in `infos[a]["failure_message"]`.
+changed, or, with `on_numerical_failure="truncate"`, ends the episode keeping the last good state (the step's
+rewards are that state's: a blow-up never scores better than staying sound), with
+`infos[a]["numerical_failure"] = True` and the message in `infos[a]["failure_message"]`. A cost or reward
+that comes out non-finite from a sound state (a broken scenario) raises `SimulationError` in either mode,
+and so does an episode that cannot start finite (`reset()`).
 
 ## Arguments
 ``parallel_env(scenario="default", render_mode=None, max_cycles=None, **overrides)``
@@ -121,10 +127,11 @@ The batched form of the same step, B copies in arrays, is `flowcov_env.BatchedFl
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
-from gymnasium import spaces
+from gymnasium import logger, spaces
 from numpy.typing import NDArray
 from pettingzoo import ParallelEnv
 from pettingzoo.utils.conversions import parallel_to_aec
@@ -132,15 +139,23 @@ from pettingzoo.utils.conversions import parallel_to_aec
 from flowcov_env import core
 from flowcov_env.core import DIVERGENCE_FACTOR, StepModel
 from flowcov_env.density import mixture_density
-from flowcov_env.observation import ObservationLayout, StateLayout
+from flowcov_env.observation import ObservationLayout, ObservationScales, StateLayout
 from flowcov_env.partition import CellStatistics, Grid
 from flowcov_env.scenarios import ScenarioConfig, make_scenario
-from flowcov_env.simulation import Simulation, SimulationError
+from flowcov_env.simulation import (
+    InputTypeError,
+    Simulation,
+    SimulationError,
+    real_array,
+    validate_points,
+    validate_seed,
+)
 
 FloatArray = NDArray[np.float64]
 
 __all__ = [
     "FlowCoverageEnv",
+    "InputTypeError",
     "SimulationError",
     "parallel_env",
     "env",
@@ -164,19 +179,22 @@ def resolve_config(scenario: str | ScenarioConfig, max_cycles: int | None, overr
 
 def validate_action_dict(actions: Any, agents: list[str]) -> FloatArray:
     """One (n, 2) float64 array from a dict of per-agent actions, clipped to [−1, 1]; refuses with
-    ``ValueError`` naming the agent: a non-dict, missing or extra keys, a wrong shape, NaN or inf.
+    ``ValueError`` naming the agent missing or extra keys, a wrong shape, NaN or inf, and with
+    :class:`InputTypeError` a non-dict or an action of anything but integers and floats.
     """
-    if not isinstance(actions, dict):
-        raise ValueError(f"actions must be a dict keyed by agent, got {type(actions).__name__}")
+    if not isinstance(actions, Mapping):
+        raise InputTypeError(f"actions must be a dict keyed by agent, got {type(actions).__name__}")
     out = None
     if len(actions) == len(agents) and all(a in actions for a in agents):
-        try:
-            raw = np.array([actions[a] for a in agents])
-            out = raw.astype(np.float64) if raw.dtype.kind in "biuf" else None
-        except (ValueError, TypeError):
-            out = None
-        if out is not None and (out.shape != (len(agents), 2) or not np.isfinite(out).all()):
-            out = None
+        values = [actions[a] for a in agents]
+        # the fast path: real arrays (a bool or complex one among them would be upcast by the stacking)
+        if all(isinstance(v, np.ndarray) and v.dtype.kind in "iuf" for v in values):
+            try:
+                out = np.array(values, dtype=np.float64)
+            except ValueError:
+                out = None
+            if out is not None and (out.shape != (len(agents), 2) or not np.isfinite(out).all()):
+                out = None
     if out is None:
         missing = [a for a in agents if a not in actions]
         extra = [a for a in actions if a not in agents]
@@ -184,10 +202,7 @@ def validate_action_dict(actions: Any, agents: list[str]) -> FloatArray:
             raise ValueError(f"actions must have exactly the live agents' keys: missing {missing}, unexpected {extra}")
         out = np.empty((len(agents), 2))
         for index, agent in enumerate(agents):
-            raw = np.asarray(actions[agent])
-            if raw.dtype.kind not in "biuf":
-                raise ValueError(f"action of {agent!r} must be real numbers, got dtype {raw.dtype}")
-            value = raw.astype(np.float64)
+            value = real_array(actions[agent], f"action of {agent!r}")
             if value.shape != (2,):
                 raise ValueError(f"action of {agent!r} must have shape (2,), got {value.shape}")
             if not np.all(np.isfinite(value)):
@@ -213,6 +228,8 @@ class FlowCoverageEnv(ParallelEnv):
         max_cycles: int | None = None,
         **overrides: Any,
     ) -> None:
+        if render_mode is not None and not isinstance(render_mode, str):
+            raise InputTypeError(f"render_mode must be a string or None, got {type(render_mode).__name__}")
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
         config = resolve_config(scenario, max_cycles, overrides)
@@ -231,7 +248,6 @@ class FlowCoverageEnv(ParallelEnv):
         self._action_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
         self.state_space = spaces.Box(*self.state_layout.bounds(), dtype=np.float32)
         self._renderer: Any = None
-        self._episode_started = False
         self._tracks: list[FloatArray] = []
 
     # ------------------------------------------------------------------ PettingZoo API
@@ -242,11 +258,13 @@ class FlowCoverageEnv(ParallelEnv):
         return self._action_space
 
     def reset(self, seed: int | None = None, options: dict | None = None) -> tuple[dict, dict]:
+        """Start an episode; ``seed`` (an int ≥ 0, numpy integers too) re-seeds the generator, None continues it."""
         simulation = self.simulation
+        seed = validate_seed(seed)
+        self.agents = []
         simulation.reset([seed])
         self.agents = list(self.possible_agents)
         self._tracks = [simulation.eta[0, :, :2].copy()]
-        self._episode_started = True
         observations = self._observe()
         infos = self._infos(numerical_failure=False)
         if self.render_mode == "human":
@@ -254,8 +272,7 @@ class FlowCoverageEnv(ParallelEnv):
         return observations, infos
 
     def step(self, actions: dict[str, Any]) -> tuple[dict, dict, dict, dict, dict]:
-        if not self._episode_started:
-            raise RuntimeError("call reset() before step()")
+        self.simulation.require_episode("step()")
         if not self.agents:
             raise RuntimeError("the episode has ended (all agents truncated); call reset()")
         action = validate_action_dict(actions, self.agents)
@@ -283,11 +300,17 @@ class FlowCoverageEnv(ParallelEnv):
         :class:`~flowcov_env.observation.StateLayout`: the vessels, the density's kernel centres and
         weights, the current and the time fraction.
         """
+        self.simulation.require_episode("state()")
         return self.simulation.state()[0]
 
     def render(self) -> NDArray[np.uint8] | None:
+        """An RGB frame (``"rgb_array"``), a drawn window (``"human"``, returns None); with ``render_mode=None``
+        a warning and None, as gymnasium's environments do.
+        """
         if self.render_mode is None:
+            logger.warn("render() called with render_mode=None; pass render_mode='rgb_array' or 'human'", stacklevel=2)
             return None
+        self.simulation.require_episode("render()")
         if self._renderer is None:
             from flowcov_env.rendering import CoverageRenderer
 
@@ -306,83 +329,102 @@ class FlowCoverageEnv(ParallelEnv):
         """Q = (x_min, x_max, y_min, y_max), m."""
         return self.config.region
 
+    def _episode(self, what: str) -> Simulation:
+        """The simulation, once :meth:`reset` has begun an episode (``RuntimeError`` naming ``what`` before)."""
+        self.simulation.require_episode(what)
+        return self.simulation
+
     @property
     def time(self) -> float:
         """The episode's clock, s."""
-        return float(self.simulation.time[0])
+        return float(self._episode("time").time[0])
 
     @property
     def cycle(self) -> int:
         """Control periods elapsed in the episode."""
-        return int(self.simulation.cycle[0])
+        return int(self._episode("cycle").cycle[0])
 
     @property
-    def observation_scales(self):
+    def observation_scales(self) -> ObservationScales:
         """The divisors of this episode's observations (:class:`~flowcov_env.observation.ObservationScales`)."""
-        return core.observation_scales(self.simulation.model, float(self.simulation.density_peak[0]))
+        simulation = self._episode("observation_scales")
+        return core.observation_scales(simulation.model, float(simulation.density_peak[0]))
 
     def density(self, points: FloatArray) -> FloatArray:
         """The true φ at ``points`` (..., 2) m of the current episode."""
-        points = np.asarray(points, dtype=np.float64)
+        self._episode("density()")
+        points = validate_points(points, "points")
         centres, sigmas, weights = self.kernel_parameters
         return mixture_density(points.reshape(-1, 2), centres, sigmas, weights).reshape(points.shape[:-1])
 
     def current(self, points: FloatArray, t: float | None = None) -> FloatArray:
         """The current w (m/s) at ``points`` (..., 2) m and time ``t`` s (default: now; a random current's state)."""
-        points = np.asarray(points, dtype=np.float64)
+        simulation = self._episode("current()")
+        points = validate_points(points, "points")
+        if t is not None:
+            time = real_array(t, "t")
+            if time.shape != () or not np.isfinite(time):
+                raise ValueError(f"t must be one finite time in s (or None: now), got {t!r}")
+            t = float(time)
         flat = points.reshape(-1, 2)
-        w = self.config.current.velocity(self.simulation.current_state[0], flat, self.time if t is None else t)
+        w = self.config.current.velocity(simulation.current_state[0], flat, self.time if t is None else t)
         return np.asarray(w).reshape(points.shape)
 
     def coverage_cost(self, positions: FloatArray) -> float:
         """H(P) (4) for vessel ``positions`` (n, 2) m with the scenario's metric at the present time."""
+        self._episode("coverage_cost()")
         return float(self.partition_statistics(positions).total_cost)
 
     def partition_statistics(self, positions: FloatArray | None = None) -> CellStatistics:
         """Labels, masses, centroids and cell costs for ``positions`` (n, 2) m (the vessels' by default)."""
+        simulation = self._episode("partition_statistics()")
         if positions is None:
-            return core.unbatched(self.simulation.stats)
-        return core.unbatched(self.simulation.partition(np.asarray(positions, dtype=np.float64)[None]))
+            return core.unbatched(simulation.stats)
+        positions = validate_points(positions, "positions", count=self.config.n_vessels)
+        return core.unbatched(simulation.partition(positions[None]))
 
     @property
     def vessel_states(self) -> tuple[FloatArray, FloatArray]:
         """Copies of η (n, 3) and ν (n, 3)."""
-        return self.simulation.eta[0].copy(), self.simulation.nu[0].copy()
+        simulation = self._episode("vessel_states")
+        return simulation.eta[0].copy(), simulation.nu[0].copy()
 
     @property
     def density_grid(self) -> FloatArray:
         """φ at the grid points (C,), the quadrature the cost uses."""
-        return self.simulation.density[0]
+        return self._episode("density_grid").density[0]
 
     @property
     def kernel_parameters(self) -> tuple[FloatArray, FloatArray, FloatArray]:
         """Kernel centres (m, 2) m, widths σ (m,) m and the true weights a (m,) of this episode."""
-        return self.simulation.centres[0], self.simulation.model.sigmas, self.simulation.weights[0]
+        simulation = self._episode("kernel_parameters")
+        return simulation.centres[0], simulation.model.sigmas, simulation.weights[0]
 
     @property
     def cost_reference(self) -> float:
         """H_ref = M_Q·|Q|/n, the reward's normalisation."""
-        return float(self.simulation.cost_reference[0])
+        return float(self._episode("cost_reference").cost_reference[0])
 
     @property
     def tracks(self) -> FloatArray:
         """Positions at every step so far, (steps + 1, n, 2) m."""
+        self._episode("tracks")
         return np.asarray(self._tracks)
 
     @property
     def control_effort(self) -> FloatArray:
         """∫ (τ_u/τ_u,max)² + (τ_r/τ_r,max)² dt per vessel so far, s."""
-        return self.simulation.effort[0].copy()
+        return self._episode("control_effort").effort[0].copy()
 
     @property
     def last_inputs(self) -> FloatArray:
         """Thrust and torque averaged over the last control period, (n, 2) in N and N·m."""
-        return self.simulation.last_tau[0].copy()
+        return self._episode("last_inputs").last_tau[0].copy()
 
     @property
     def waypoints(self) -> FloatArray:
         """The vessels' present waypoints, (n, 2) m (their start positions until a waypoint step)."""
-        return self.simulation.targets[0].copy()
+        return self._episode("waypoints").targets[0].copy()
 
     # ------------------------------------------------------------------ internals
     def _observe(self) -> dict[str, NDArray[np.float32]]:

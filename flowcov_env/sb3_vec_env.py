@@ -121,13 +121,12 @@ class FlowCoverageVecEnv(VecEnv):
 
     def get_state(self) -> dict[str, Any]:
         """The simulation's snapshot and the pending seed (:meth:`flowcov_env.simulation.Simulation.get_state`)."""
-        return {"simulation": self.env.simulation.get_state(), "seed": self._seed, "started": self.env._started}
+        return {"simulation": self.env.simulation.get_state(), "seed": self._seed}
 
     def set_state(self, state: dict[str, Any]) -> None:
         """Continue exactly from a :meth:`get_state` snapshot (the next step is the one that would have followed)."""
-        self.env.simulation.set_state(state["simulation"])
+        self.env.simulation.set_state(state["simulation"])  # a started snapshot carries the partition
         self._seed = state["seed"]
-        self.env._started = state["started"]
 
     def close(self) -> None:
         self.env.close()

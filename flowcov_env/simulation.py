@@ -30,21 +30,85 @@ from flowcov_env.partition import CellStatistics
 
 FloatArray = NDArray[np.float64]
 
-__all__ = ["Simulation", "SimulationError", "StepOutcome", "validate_action_array"]
+__all__ = [
+    "InputTypeError",
+    "Simulation",
+    "SimulationError",
+    "StepOutcome",
+    "real_array",
+    "validate_action_array",
+    "validate_points",
+    "validate_seed",
+]
 
 
 class SimulationError(FloatingPointError):
-    """The simulated state became non-finite or diverged; the env's state is left as it was before the step."""
+    """The simulated state became non-finite or diverged, or a cost or reward is not finite; the env's state is
+    left as it was before the step (a stochastic current's generator excepted).
+    """
+
+
+class InputTypeError(TypeError, ValueError):
+    """An argument of the wrong type. A ``TypeError``, and a ``ValueError`` too: the first release refused every
+    bad action with ``ValueError``, and code that catches that keeps working.
+    """
+
+
+def real_array(value: object, name: str) -> FloatArray:
+    """``value`` as a float64 array; refuses with :class:`InputTypeError` naming ``name`` anything but integers
+    and floats: strings, objects, ``None``, booleans (a mask is not an action) and complex numbers (the
+    imaginary part would be dropped), and with ``ValueError`` a ragged nesting.
+    """
+    if isinstance(value, dict):
+        raise InputTypeError(f"{name} must be an array of real numbers, got a dict")
+    try:
+        array = np.asarray(value)
+    except (TypeError, ValueError) as error:
+        raise ValueError(f"{name} must be a rectangular array of real numbers: {error}") from None
+    if array.dtype.kind not in "iuf":
+        kind = {"b": "booleans", "c": "complex numbers"}.get(array.dtype.kind, type(value).__name__)
+        raise InputTypeError(f"{name} must be real numbers (int or float), got {kind} of dtype {array.dtype}")
+    return array.astype(np.float64)
+
+
+def validate_points(value: object, name: str, count: int | None = None) -> FloatArray:
+    """``value`` as finite float64 points (..., 2) m, exactly (``count``, 2) when ``count`` is given; refuses
+    with ``ValueError`` (or :class:`InputTypeError`) naming ``name``.
+    """
+    points = real_array(value, name)
+    expected = "(..., 2)" if count is None else f"({count}, 2)"
+    if points.ndim == 0 or points.shape[-1] != 2 or (count is not None and points.shape != (count, 2)):
+        raise ValueError(f"{name} must have shape {expected} (x, y in m), got {points.shape}")
+    if not np.isfinite(points).all():
+        row = tuple(int(i) for i in np.argwhere(~np.isfinite(points).all(axis=-1))[0])
+        raise ValueError(f"{name}{list(row)} contains NaN or inf: {points[row].tolist()}")
+    return points
+
+
+def validate_seed(seed: object, name: str = "seed", expected: str = "an int ≥ 0 or None") -> int | None:
+    """``seed`` as an int ≥ 0 or None (numpy integers accepted); refuses a bool, a float or any other type
+    with :class:`InputTypeError` and a negative integer with ``ValueError``, naming ``name``.
+    """
+    if seed is None:
+        return None
+    if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)):
+        raise InputTypeError(f"{name} must be {expected}, got {type(seed).__name__} {seed!r}")
+    if seed < 0:
+        raise ValueError(f"{name} must be {expected}, got {seed}")
+    return int(seed)
 
 
 def validate_action_array(actions: object, shape: tuple[int, int, int], agents: Sequence[str]) -> FloatArray:
-    """``actions`` as a float64 array of ``shape`` (B, n, 2) clipped to [−1, 1]; refuses with ``ValueError``
-    a wrong shape or type, complex values, NaN or inf (naming the copy and the agent).
+    """``actions`` as a float64 array of ``shape`` (B, n, 2) clipped to [−1, 1]; refuses a wrong type (a dict:
+    use ``step_dict``; strings, objects, booleans, complex numbers) with :class:`InputTypeError`, a wrong
+    shape, NaN or inf with ``ValueError`` (naming the copy and the agent).
     """
-    array = np.asarray(actions)
-    if array.dtype.kind not in "biuf":
-        raise ValueError(f"actions must be real numbers, got dtype {array.dtype}")
-    action = array.astype(np.float64)
+    if isinstance(actions, dict):
+        raise InputTypeError(
+            f"actions must be an array of shape (num_envs, n_agents, 2) = {shape}, got a dict; "
+            "use step_dict() for actions keyed by agent"
+        )
+    action = real_array(actions, "actions")
     if action.shape != shape:
         raise ValueError(f"actions must have shape (num_envs, n_agents, 2) = {shape}, got {action.shape}")
     finite = np.isfinite(action).all(axis=-1)
@@ -59,7 +123,7 @@ class StepOutcome:
     """What one :meth:`Simulation.step` did to each copy.
 
     Attributes:
-        rewards: (B, n) the step's rewards (0 for a copy that failed).
+        rewards: (B, n) the step's rewards, finite (a copy that failed: those of the last good state it keeps).
         failed: (B,) the copies whose state diverged (kept at their last good state).
         ended: (B,) the copies whose episode ended: failed, or at ``max_cycles``.
         message: what diverged, where and when ("" when nothing did).
@@ -109,17 +173,36 @@ class Simulation:
         self.scales: ObservationScales | None = None
 
     # ------------------------------------------------------------------ episodes
+    @property
+    def started(self) -> bool:
+        """Whether :meth:`reset` (or :meth:`set_state` with a started snapshot) has begun an episode."""
+        return self.stats is not None
+
+    def require_episode(self, what: str) -> None:
+        """Raise ``RuntimeError`` naming ``what`` (a method or property) unless an episode has begun."""
+        if self.stats is None:
+            raise RuntimeError(f"call reset() before {what}")
+
     def reset(self, seeds: Sequence[int | None]) -> None:
-        """Start every copy's episode; copy b's generator is re-seeded with ``seeds[b]`` unless it is None."""
+        """Start every copy's episode; copy b's generator is re-seeded with ``seeds[b]`` unless it is None.
+
+        Raises:
+            SimulationError: a copy's start is not finite (e.g. a density without mass in Q: H_ref = 0).
+        """
+        if len(seeds) != self.num_copies:
+            raise ValueError(f"seeds must give one seed (or None) per copy, {self.num_copies}, got {len(seeds)}")
+        seeds = [validate_seed(seed, f"seeds[{b}]") for b, seed in enumerate(seeds)]
         for b, seed in enumerate(seeds):
             if seed is not None:
                 self.rngs[b] = np.random.default_rng(seed)
         self.model.prefetch()
         copies = np.arange(self.num_copies)
         self._draw(copies)
+        stats = self.partition()
+        self._check_start(copies, stats.total_cost)
         self.scales = core.observation_scales(self.model, self.density_peak)
-        self.stats = self.partition()
-        self.previous_cost = self.stats.total_cost.copy()
+        self.stats = stats
+        self.previous_cost = stats.total_cost.copy()
 
     def restart(self, copies: NDArray[np.int64]) -> CellStatistics:
         """Start a new episode in ``copies`` (their generators continue); returns their partition. The
@@ -134,6 +217,7 @@ class Simulation:
             self.time[copies],
             parallel=self.parallel,
         )
+        self._check_start(copies, stats.total_cost)
         fields = ("labels", "masses", "centroids", "cell_costs", "unreachable_mass")
         merged = {name: getattr(self.stats, name).copy() for name in fields}
         for name in fields:
@@ -142,6 +226,21 @@ class Simulation:
         self.previous_cost = self.previous_cost.copy()
         self.previous_cost[copies] = stats.total_cost
         return stats
+
+    def _check_start(self, copies: NDArray[np.int64], cost: FloatArray) -> None:
+        """Raise :class:`SimulationError` unless the new episodes of ``copies`` start finite: H finite, H_ref > 0 and
+        the density's peak > 0 (the rewards and observations divide by them).
+        """
+        href, peak = self.cost_reference[copies], self.density_peak[copies]
+        sound = np.isfinite(cost) & np.isfinite(href) & (href > 0) & np.isfinite(peak) & (peak > 0)
+        if not sound.all():
+            self.stats = None  # the episode cannot go on: every call asks for a reset
+            k = int(np.flatnonzero(~sound)[0])
+            where = f" of copy {int(copies[k])}" if self.num_copies > 1 else ""
+            raise SimulationError(
+                f"the episode start{where} is not finite: H = {float(cost[k])!r}, H_ref = {float(href[k])!r}, "
+                f"peak density = {float(peak[k])!r} (a density with no mass in Q, or values that overflow)"
+            )
 
     def _draw(self, copies: NDArray[np.int64]) -> None:
         """Draw the starting state of ``copies`` from their generators (the density grids in one pass)."""
@@ -167,8 +266,13 @@ class Simulation:
     def step(self, action: FloatArray) -> StepOutcome:
         """Advance every copy by one env step; ``action`` (B, n, 2) already validated and clipped.
 
+        A copy that fails (``on_numerical_failure="truncate"``) is rewarded for its last good state, the one it
+        keeps: never NaN, and never more than staying sound would have earned.
+
         Raises:
-            SimulationError: a vessel's state diverged and ``on_numerical_failure="raise"``; nothing changed.
+            SimulationError: a vessel's state diverged and ``on_numerical_failure="raise"``, or (whatever that
+                says) a cost or reward came out non-finite from a finite state; nothing changed but a
+                stochastic current's generator.
         """
         model, config = self.model, self.config
         waypoint = config.action_mode == "waypoint"
@@ -208,21 +312,35 @@ class Simulation:
                 time = time + config.control_period
                 cycle = cycle + 1
             eta, nu, tau_mean = eta_next, nu_next, tau_next
+        positions = eta[..., :2]
+        try:
+            stats = core.partition(model, positions, self.density, current_state, time, parallel=self.parallel)
+            without = None
+            if config.reward == "difference":
+                without = core.costs_without_each(model, positions, self.density, current_state, time, self.parallel)
+        except FloatingPointError as error:  # the partition failed numerically: refuse the step, change nothing
+            raise SimulationError(f"{error}; the env state was not changed") from error
+        cost = stats.total_cost
+        rewards = core.rewards(
+            model, cost, self.previous_cost, stats.cell_costs, positions, self.cost_reference, without
+        )
+        if not np.isfinite(rewards).all():
+            raise SimulationError(self._non_finite_message(rewards, cost, time, cycle))
         self.eta, self.nu, self.last_tau, self.effort = eta, nu, tau_mean, effort
         self.current_state, self.time, self.cycle, self.targets = current_state, time, cycle, targets
-        stats = self.partition()
-        cost = stats.total_cost
-        without = None
-        if config.reward == "difference":
-            without = core.costs_without_each(model, eta[..., :2], self.density, current_state, time, self.parallel)
-        rewards = core.rewards(
-            model, cost, self.previous_cost, stats.cell_costs, eta[..., :2], self.cost_reference, without
-        )
-        if message:
-            rewards = np.where(failed[:, None], 0.0, rewards)
         self.stats, self.previous_cost = stats, cost
         ended = (self.cycle >= config.max_cycles) | failed
         return StepOutcome(rewards=rewards, failed=failed, ended=ended, message=message)
+
+    def _non_finite_message(self, rewards: FloatArray, cost: FloatArray, time: FloatArray, cycle: FloatArray) -> str:
+        b = int(np.flatnonzero(~np.isfinite(rewards).all(axis=-1))[0])
+        which = [self.agents[i] for i in np.flatnonzero(~np.isfinite(rewards[b]))]
+        where = f" in copy {b}" if self.num_copies > 1 else ""
+        return (
+            f"non-finite reward{where} at t = {time[b]:.6g} s (cycle {cycle[b]}) for {which}: "
+            f"H = {float(cost[b])!r}, H_ref = {float(self.cost_reference[b])!r}, rewards = {rewards[b].tolist()}; "
+            "the env state was not changed"
+        )
 
     def _advance_current(self, current_state: FloatArray, time: FloatArray, moving: NDArray[np.bool_]) -> FloatArray:
         """The current's state one control period on, for the copies still ``moving``."""

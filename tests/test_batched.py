@@ -135,5 +135,5 @@ def test_numerical_failure_truncates_only_that_copy():
     obs, rewards, _, truncated, infos = env.step(np.ones((3, 8, 2)))
     assert infos["numerical_failure"].tolist() == [False, True, False]
     assert truncated[1].all() and not truncated[0].any() and not truncated[2].any()
-    assert np.all(rewards[1] == 0.0) and np.all(np.isfinite(obs))
+    assert np.all(rewards[1] < 0.0) and np.all(np.isfinite(obs))  # the last good state's reward, not a perfect 0
     assert env.cycle.tolist() == [1, 0, 1]  # copy 1 was reset automatically
