@@ -21,6 +21,18 @@ estimated cell masses, and the information used), ``episodes.csv`` (one row per 
 ``cost_ratio.png`` (H(t)/H_CVT(t) of every policy) and ``episode.gif`` (one episode of the paper's
 controller), all for the first seed.
 
+The outputs are written into a staging folder beside ``--out`` (``.<name>.tmp-<pid>``) that then replaces
+``--out`` as a whole (:func:`staged_folder`): a run killed or failing at any point leaves the previous run's
+folder as it was, and a finished one leaves nothing of the previous run (no GIF after ``--no-animation``).
+A folder holding anything but a previous run's outputs (no ``results.csv``) is refused as ``--out``. Episode
+records kept by ``--cache`` inside ``--out`` are carried over. The GIF needs imageio (the ``eval`` extra); a run
+that asks for it without imageio is refused before anything runs (pass ``--no-animation``).
+
+Bad arguments exit with status 2 and a message naming the option. An episode with a NaN or infinite cost,
+effort or distance is a failure of its policy, never a number in the table, and makes the CLI exit 1 (as
+does a failure of any policy but random); a NaN or infinite H_CVT reference stops the run with status 1.
+Worker processes end with the evaluation, killed or not (:func:`worker_pool`).
+
 Definitions (all per episode, then over seeds):
 
 * H_CVT(t): the best centroidal configuration Lloyd's iteration finds for the episode's density and the
@@ -50,19 +62,24 @@ from __future__ import annotations
 
 import argparse
 import csv
+import glob
 import hashlib
 import importlib
 import json
 import math
 import os
 import pickle
+import shutil
+import signal
 import sys
+import threading
 import time
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
 
 import numpy as np
 from numpy.typing import NDArray
@@ -83,6 +100,17 @@ __all__ = [
     "solve_references",
     "score_records",
     "summarise",
+    "NonFiniteResultError",
+    "nonfinite_problem",
+    "check_references",
+    "worker_pool",
+    "staged_folder",
+    "check_replaceable",
+    "positive_int",
+    "nonnegative_int",
+    "finite_float",
+    "json_object",
+    "missing_modules",
 ]
 
 #: Baselines run beside scored policies by default.
@@ -132,6 +160,97 @@ TABLE_COLUMNS = (
     "failures",
     "information",
 )
+
+#: Per-episode metrics (:func:`episode_metrics`) that every scored episode must have finite; the others may be
+#: NaN by definition (never within 5 %, no heading error, no estimate).
+FINITE_METRICS = ("final_ratio", "final_ratio_star", "integrated_ratio", "effort", "final_e")
+EPISODE_METRICS = (*FINITE_METRICS, "settle_time", "final_beta", "final_mass_error")
+
+#: What the eval extra brings that the CLI needs: the progress bars always, imageio for ``episode.gif``.
+EVAL_EXTRA_HINT = "pip install 'flowcov_env[eval]'"
+
+
+class NonFiniteResultError(ValueError):
+    """A reference the table divides by is NaN, infinite or not positive: no score would mean anything."""
+
+
+# ---------------------------------------------------------------------------------------- argument types
+def _bounded_int(text: str, minimum: int) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+    if value < minimum:
+        raise argparse.ArgumentTypeError(f"must be an integer ≥ {minimum}, got {value}")
+    return value
+
+
+def positive_int(text: str) -> int:
+    """Argparse type: an integer ≥ 1 (the error names the option)."""
+    return _bounded_int(text, 1)
+
+
+def nonnegative_int(text: str) -> int:
+    """Argparse type: an integer ≥ 0."""
+    return _bounded_int(text, 0)
+
+
+def _finite_float(text: str) -> float:
+    value = float(text)
+    if not math.isfinite(value):
+        raise ValueError(f"non-finite number {text}")
+    return value
+
+
+def finite_float(text: str) -> float:
+    """Argparse type: a finite number (``nan``, ``inf`` refused)."""
+    try:
+        return _finite_float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a finite number, got {text!r}") from None
+
+
+def _refuse_constant(name: str) -> NoReturn:
+    raise ValueError(f"non-finite number {name}")
+
+
+def json_object(text: str) -> dict[str, Any]:
+    """Argparse type: a JSON object (``{...}``) whose numbers are all finite (``NaN``, ``Infinity``, 1e999 refused)."""
+    try:
+        value = json.loads(text, parse_constant=_refuse_constant, parse_float=_finite_float)
+    except ValueError as error:  # json.JSONDecodeError is a ValueError
+        raise argparse.ArgumentTypeError(f"not a JSON object of finite numbers ({error}): {text!r}") from None
+    if not isinstance(value, dict):
+        raise argparse.ArgumentTypeError(f"must be a JSON object {{...}}, got a {type(value).__name__}: {text!r}")
+    return value
+
+
+def policy_names(text: str) -> list[str]:
+    """Argparse type: comma-separated names of :data:`baselines.episodes.POLICY_FACTORIES`, each once."""
+    from baselines.episodes import POLICY_FACTORIES
+
+    names = [name.strip() for name in text.split(",")]
+    if "" in names:
+        raise argparse.ArgumentTypeError(f"empty policy name in {text!r}; known: {','.join(POLICY_FACTORIES)}")
+    unknown = [name for name in names if name not in POLICY_FACTORIES]
+    if unknown:
+        raise argparse.ArgumentTypeError(f"unknown policies {unknown}; known: {','.join(POLICY_FACTORIES)}")
+    repeated = sorted({name for name in names if names.count(name) > 1})
+    if repeated:
+        raise argparse.ArgumentTypeError(f"policies named twice: {repeated}")
+    return names
+
+
+def missing_modules(animation: bool) -> list[str]:
+    """The optional modules an evaluation needs that do not import here (the eval extra's)."""
+    needed = ["tqdm"] + (["imageio"] if animation else [])
+    missing = []
+    for name in needed:
+        try:
+            importlib.import_module(name)
+        except ImportError:
+            missing.append(name)
+    return missing
 
 
 def _interval(values: FloatArray) -> tuple[float, float, float]:
@@ -200,6 +319,7 @@ def summarise(
             mean, lo, hi = _interval(column(name))
             row[f"{key}_mean"], row[f"{key}_lo"], row[f"{key}_hi"] = mean, lo, hi
         final = column("final_ratio")
+        final = final[np.isfinite(final)]
         row["final_H_over_HCVT_median"] = float(np.median(final)) if final.size else math.nan
         row["final_H_over_Hstar_mean"] = _interval(column("final_ratio_star"))[0]
         row["t_within_5pct_reached"] = f"{int(np.isfinite(column('settle_time')).sum())}/{len(episodes)}"
@@ -236,9 +356,12 @@ def write_tables(rows: list[dict[str, Any]], out: Path, header: str) -> None:
         def triple(key: str, digits: int, r: dict[str, Any] = r) -> str:
             return _fmt(r[f"{key}_mean"], r[f"{key}_lo"], r[f"{key}_hi"], digits)
 
+        def single(key: str, r: dict[str, Any] = r) -> str:
+            return _fmt(r[key], math.nan, math.nan, 4)
+
         lines.append(
-            f"| {r['policy']} | {triple('final_H_over_HCVT', 4)} | {r['final_H_over_HCVT_median']:.4f} | "
-            f"{r['final_H_over_Hstar_mean']:.4f} | {triple('integrated_H_over_HCVT_s', 1)} | "
+            f"| {r['policy']} | {triple('final_H_over_HCVT', 4)} | {single('final_H_over_HCVT_median')} | "
+            f"{single('final_H_over_Hstar_mean')} | {triple('integrated_H_over_HCVT_s', 1)} | "
             f"{triple('t_within_5pct_s', 1)} | {r['t_within_5pct_reached']} | {triple('effort_s', 2)} | "
             f"{triple('final_e_m', 3)} | {triple('final_abs_beta_rad', 3)} | {triple('final_mass_error_pct', 2)} | "
             f"{r['failures']} | {r['information']} |"
@@ -250,6 +373,64 @@ def _run(args: tuple) -> Any:
     from baselines.episodes import run_episode
 
     return run_episode(*args)
+
+
+# ---------------------------------------------------------------------------------------- worker processes
+PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
+
+
+def _end_with_parent(parent: int) -> None:
+    """Pool initializer: one BLAS thread, and this worker ends when ``parent`` (the process that started the
+    pool) does.
+
+    On Linux the kernel kills the worker when its parent dies (``prctl(PR_SET_PDEATHSIG)``); everywhere a daemon
+    thread also ends it once it is re-parented or ``parent`` is gone (a fork server between them, the parent
+    dead before this ran, no prctl).
+    """
+    from baselines.episodes import single_blas_thread
+
+    single_blas_thread()
+    if sys.platform.startswith("linux") and os.getppid() == parent:
+        import ctypes
+
+        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
+    threading.Thread(target=_watch_parent, args=(parent, os.getppid()), name="watch-parent", daemon=True).start()
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def _watch_parent(parent: int, ppid: int) -> None:
+    while os.getppid() == ppid and _alive(parent):
+        time.sleep(0.2)
+    os._exit(1)
+
+
+@contextmanager
+def worker_pool(workers: int) -> Iterator[ProcessPoolExecutor]:
+    """A process pool whose workers end with this process (:func:`_end_with_parent`); on any exception
+    here (KeyboardInterrupt, SystemExit from SIGTERM in :func:`main`) the workers are terminated at once
+    instead of finishing their episodes.
+    """
+    pool = ProcessPoolExecutor(max_workers=workers, initializer=_end_with_parent, initargs=(os.getpid(),))
+    try:
+        yield pool
+    except BaseException:
+        processes = list((getattr(pool, "_processes", None) or {}).values())
+        pool.shutdown(wait=False, cancel_futures=True)
+        for process in processes:
+            process.terminate()
+        for process in processes:
+            process.join(timeout=5)
+        raise
+    pool.shutdown(wait=True)
 
 
 def _solve(args: tuple) -> Any:
@@ -331,7 +512,7 @@ def collect_records(
         initial=len(records),
     )
     if todo:
-        with ProcessPoolExecutor(max_workers=workers, initializer=single_blas_thread) as pool:
+        with worker_pool(workers) as pool:
             futures = {pool.submit(_run, job): job for job in todo}
             for future in as_completed(futures):
                 record = future.result()
@@ -398,7 +579,7 @@ def solve_references(
     """
     from tqdm import tqdm
 
-    from baselines.episodes import make_env, single_blas_thread
+    from baselines.episodes import make_env
     from baselines.references import reference_task
 
     env = make_env(scenario, overrides)
@@ -420,7 +601,7 @@ def solve_references(
                 warm.setdefault(keys[-1][1], []).append(r.final_positions)
     solved: dict[str, Any] = {}
     bar = tqdm(total=len(tasks), desc=f"{scenario}: H_CVT references", disable=not progress, unit="ref")
-    with ProcessPoolExecutor(max_workers=workers, initializer=single_blas_thread) as pool:
+    with worker_pool(workers) as pool:
         futures = {}
         for key, task in tasks.items():
             starts = np.stack(warm[key]) if key in warm else None
@@ -438,10 +619,47 @@ def solve_references(
     )
 
 
+def nonfinite_problem(record: Any) -> str:
+    """Why an episode's numbers cannot be scored, ``""`` if they can: a NaN or infinite time, cost H, effort or
+    distance to the centroid anywhere in the record.
+    """
+    for name in ("times", "cost", "effort", "true_distance"):
+        values = np.asarray(getattr(record, name), dtype=np.float64)
+        bad = int(np.size(values) - np.count_nonzero(np.isfinite(values)))
+        if bad:
+            return f"non-finite result: {bad} of the {np.size(values)} values of {name} are NaN or infinite"
+    return ""
+
+
+def check_references(references: References) -> None:
+    """Refuse references that every score would be divided by when they are not finite and positive.
+
+    Raises:
+        NonFiniteResultError: naming the seed.
+    """
+    for seed in references.times:
+        times, costs, refined = references.of(seed)
+        values = np.append(np.asarray(costs, dtype=np.float64), refined)
+        if not (np.all(np.isfinite(values)) and np.all(values > 0) and np.all(np.isfinite(times))):
+            raise NonFiniteResultError(
+                f"the H_CVT reference of seed {seed} is not a finite positive number (H_CVT(t) = {costs.tolist()}, "
+                f"H* = {refined}): the scenario's density, current or metric give no finite coverage cost"
+            )
+
+
 def score_records(
     records: Sequence[Any], references: References, groups: dict[str, str] | None = None
 ) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
-    """Table rows (one per policy, then one pooled row per group of several policies) and episode rows."""
+    """Table rows (one per policy, then one pooled row per group of several policies) and episode rows.
+
+    An episode with a non-finite number (:func:`nonfinite_problem`, or a non-finite metric of
+    :data:`FINITE_METRICS`) is a failure: counted in ``failures``, its metrics left out of every column,
+    ``nonfinite`` set in its episode row.
+
+    Raises:
+        NonFiniteResultError: a reference is not finite and positive (:func:`check_references`).
+    """
+    check_references(references)
     groups = groups or {}
     metrics: dict[str, list[dict[str, float]]] = {}
     information: dict[str, str] = {}
@@ -449,26 +667,113 @@ def score_records(
     episode_rows = []
     members = {g: [p for p, h in groups.items() if h == g] for g in set(groups.values())}
     for r in records:
-        m = episode_metrics(r, *references.of(r.seed))
+        problem = nonfinite_problem(r)
+        m = {key: math.nan for key in EPISODE_METRICS}
+        if not problem:
+            m = episode_metrics(r, *references.of(r.seed))
+            bad = [key for key in FINITE_METRICS if not math.isfinite(m[key])]
+            if bad:
+                problem = f"non-finite result: {', '.join(f'{key} = {m[key]}' for key in bad)}"
+                m = {key: math.nan for key in EPISODE_METRICS}
+        failed = bool(r.failed or problem)
         names = [r.policy]
         if r.policy in groups and len(members[groups[r.policy]]) > 1:
             names.append(f"{groups[r.policy]}, all {len(members[groups[r.policy]])} runs")
         for name in names:
             metrics.setdefault(name, []).append(m)
             information[name] = r.information
-            failures[name] = failures.get(name, 0) + int(r.failed)
+            failures[name] = failures.get(name, 0) + int(failed)
         episode_rows.append(
             {
                 "policy": r.policy,
                 "seed": r.seed,
                 **m,
-                "failed": r.failed,
-                "failure": r.failure,
+                "failed": failed,
+                "failure": "; ".join(text for text in (r.failure, problem) if text),
+                "nonfinite": bool(problem),
                 "wall_time_s": r.wall_time,
-                "theta_hat_max_abs": float(np.nanmax(np.abs(r.theta_hat))) if r.theta_hat is not None else math.nan,
+                "theta_hat_max_abs": float(np.nanmax(np.abs(r.theta_hat)))
+                if r.theta_hat is not None and np.any(np.isfinite(r.theta_hat))
+                else math.nan,
             }
         )
     return summarise(metrics, information, failures), episode_rows
+
+
+def _recover(out: Path) -> None:
+    """Clear what a killed run left beside ``out``: its staging folder (unless that run is still alive), and
+    the previous result moved aside by an unfinished swap (put back when ``out`` is missing, else removed).
+    """
+    prefix = glob.escape(f".{out.name}.")
+    for path in out.parent.glob(f"{prefix}tmp-*"):
+        pid = path.name.rpartition("-")[2]
+        if path.is_dir() and not (pid.isdigit() and int(pid) != os.getpid() and _alive(int(pid))):
+            shutil.rmtree(path, ignore_errors=True)
+    for path in sorted(out.parent.glob(f"{prefix}old-*"), key=lambda p: p.stat().st_mtime, reverse=True):
+        if not path.is_dir():
+            continue
+        if not out.exists():
+            os.replace(path, out)
+        else:
+            shutil.rmtree(path, ignore_errors=True)
+
+
+def check_replaceable(out: Path, cache: Path | None = None) -> None:
+    """Refuse an output folder that holds anything but a previous run's outputs (``results.csv``) or the cache:
+    it is replaced as a whole (:func:`staged_folder`), so ``--out ~`` must not be taken.
+
+    Raises:
+        FileExistsError: naming the folder.
+    """
+    out = Path(out)
+    if not out.exists():
+        return
+    if not out.is_dir():
+        raise FileExistsError(f"{out} is a file, not an output folder")
+    entries = {path.name for path in out.iterdir()}
+    if cache is not None and Path(cache).resolve().is_relative_to(out.resolve()):
+        inside = Path(cache).resolve().relative_to(out.resolve()).parts
+        kept = (lambda name: name != inside[0]) if inside else (lambda name: not name.endswith(".pkl"))
+        entries = set(filter(kept, entries))
+    if entries and "results.csv" not in entries:
+        raise FileExistsError(
+            f"{out} holds {len(entries)} entries but no results.csv: it is not an evaluation's output folder, and an "
+            "evaluation replaces its output folder as a whole; choose another one or empty it"
+        )
+
+
+@contextmanager
+def staged_folder(out: Path, cache: Path | None = None) -> Iterator[Path]:
+    """A fresh folder to write a run's outputs into, swapped into place as ``out`` when the block succeeds.
+
+    The folder is the sibling ``.<name>.tmp-<pid>``; the swap is two renames (old ``out`` → ``.<name>.old-<pid>``,
+    staging → ``out``) and the old one is then removed, so ``out`` holds the previous run's outputs or this
+    run's, never a mix, and nothing this run did not write. A failure in the block removes the staging folder
+    and leaves ``out`` as it was; a kill between the two renames is undone by the next run (:func:`_recover`).
+    Episode records kept in a ``cache`` inside ``out`` are moved along, so a later run still reuses them.
+    """
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    _recover(out)
+    check_replaceable(out, cache)
+    staging = out.parent / f".{out.name}.tmp-{os.getpid()}"
+    backup = out.parent / f".{out.name}.old-{os.getpid()}"
+    shutil.rmtree(staging, ignore_errors=True)
+    staging.mkdir()
+    try:
+        yield staging
+        if cache is not None and Path(cache).resolve().is_relative_to(out.resolve()):
+            kept = staging / Path(cache).resolve().relative_to(out.resolve())
+            kept.mkdir(parents=True, exist_ok=True)
+            for path in Path(cache).glob("*.pkl"):
+                os.replace(path, kept / path.name)
+        if out.exists():
+            os.replace(out, backup)
+        os.replace(staging, out)
+    except BaseException:
+        shutil.rmtree(staging, ignore_errors=True)
+        raise
+    shutil.rmtree(backup, ignore_errors=True)
 
 
 def write_outputs(
@@ -479,27 +784,40 @@ def write_outputs(
     out: Path,
     header: str,
     animation: bool = True,
+    cache: Path | None = None,
+    extra: Callable[[Path], None] | None = None,
 ) -> None:
-    """``results.md``/``results.csv``, ``episodes.csv``, ``references.json`` and the first seed's figures."""
+    """``results.md``/``results.csv``, ``episodes.csv``, ``references.json`` and the first seed's figures, then
+    whatever ``extra(folder)`` writes, all into a staging folder swapped in as ``out`` (:func:`staged_folder`).
+    """
     from baselines import figures
 
-    write_tables(rows, out, header)
-    with open(out / "episodes.csv", "w", newline="") as handle:
-        writer = csv.DictWriter(handle, fieldnames=list(episode_rows[0]))
-        writer.writeheader()
-        writer.writerows(episode_rows)
-    (out / "references.json").write_text(
-        json.dumps(
-            {
-                key: {"t": res.t, "H_CVT": res.cost, "H_star": res.refined_cost, "positions": res.positions.tolist()}
-                for key, res in references.solved.items()
-            },
-            indent=1,
+    with staged_folder(out, cache) as folder:
+        write_tables(rows, folder, header)
+        with open(folder / "episodes.csv", "w", newline="") as handle:
+            writer = csv.DictWriter(handle, fieldnames=list(episode_rows[0]))
+            writer.writeheader()
+            writer.writerows(episode_rows)
+        (folder / "references.json").write_text(
+            json.dumps(
+                {
+                    key: {
+                        "t": res.t,
+                        "H_CVT": res.cost,
+                        "H_star": res.refined_cost,
+                        "positions": res.positions.tolist(),
+                    }
+                    for key, res in references.solved.items()
+                },
+                indent=1,
+                allow_nan=False,
+            )
         )
-    )
-    figure_seed = records[0].seed
-    times, costs, _ = references.of(figure_seed)
-    figures.write_all([r for r in records if r.seed == figure_seed], times, costs, out, animation=animation)
+        figure_seed = records[0].seed
+        times, costs, _ = references.of(figure_seed)
+        figures.write_all([r for r in records if r.seed == figure_seed], times, costs, folder, animation=animation)
+        if extra is not None:
+            extra(folder)
 
 
 def _header(
@@ -541,11 +859,19 @@ def _header(
 
 @dataclass
 class Evaluation:
-    """What :func:`evaluate` produced: the table rows, every episode's record and the references."""
+    """What :func:`evaluate` produced: the table rows, every episode's record, the references and the episode rows
+    (``episodes.csv``).
+    """
 
     rows: list[dict[str, Any]]
     records: list[Any]
     references: References
+    episode_rows: list[dict[str, Any]] = field(default_factory=list)
+
+    @property
+    def nonfinite(self) -> list[dict[str, Any]]:
+        """The episode rows of episodes whose numbers were not finite (failures of any policy, random included)."""
+        return [row for row in self.episode_rows if row["nonfinite"]]
 
 
 def evaluate(
@@ -565,13 +891,28 @@ def evaluate(
     cache: Path | None = None,
     title: str = "Baselines",
     notes: str = "",
+    extra_outputs: Callable[[Evaluation, Path], None] | None = None,
 ) -> Evaluation:
     """Run every policy on every seed, score them against the references and write the outputs.
 
     ``policies`` are baseline names; ``contenders`` any other policies (:func:`score_policies`); ``notes``
-    are added to the table's header.
+    are added to the table's header; ``extra_outputs(evaluation, folder)`` writes more files beside the table
+    (``out`` is replaced as a whole when everything is written: :func:`staged_folder`).
+
+    Raises:
+        ImportError: ``animation`` without imageio, or no tqdm (the eval extra), before anything runs.
+        FileExistsError: ``out`` holds something else than a previous run's outputs (:func:`check_replaceable`).
+        NonFiniteResultError: a reference is NaN, infinite or not positive; ``out`` is left as it was.
     """
-    out.mkdir(parents=True, exist_ok=True)
+    missing = missing_modules(animation)
+    if missing:
+        raise ImportError(f"the evaluation needs {missing} ({EVAL_EXTRA_HINT})")
+    if not policies and not contenders:
+        raise ValueError("no policy to evaluate")
+    if not seeds:
+        raise ValueError("no seed to evaluate")
+    check_replaceable(out, cache)
+    out.parent.mkdir(parents=True, exist_ok=True)
     started = time.perf_counter()
     records = collect_records(scenario, overrides, policies, seeds, contenders, workers, frame_every, progress, cache)
     references = solve_references(
@@ -580,8 +921,19 @@ def evaluate(
     groups = {c.name: c.group for c in contenders if c.group}
     rows, episode_rows = score_records(records, references, groups)
     header = _header(title, scenario, seeds, overrides, references, restarts, time.perf_counter() - started, workers)
-    write_outputs(rows, episode_rows, records, references, out, header + (f"\n{notes}" if notes else ""), animation)
-    return Evaluation(rows, records, references)
+    evaluation = Evaluation(rows, records, references, episode_rows)
+    write_outputs(
+        rows,
+        episode_rows,
+        records,
+        references,
+        out,
+        header + (f"\n{notes}" if notes else ""),
+        animation,
+        cache,
+        None if extra_outputs is None else lambda folder: extra_outputs(evaluation, folder),
+    )
+    return evaluation
 
 
 def score_policies(
@@ -645,29 +997,45 @@ def score_policies(
     )
 
 
-def main(argv: list[str] | None = None) -> int:
+def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="python -m baselines.evaluate", description=__doc__.split("\n")[0])
     parser.add_argument("--scenario", default="default", help="a flowcov_env preset (default: default)")
-    parser.add_argument("--out", type=Path, default=None, help="output folder (default: outputs/<scenario>)")
-    parser.add_argument("--seeds", type=int, default=6, help="number of seeds (default 6)")
-    parser.add_argument("--first-seed", type=int, default=0, help="first seed (default 0); figures use it")
+    parser.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        help="output folder (default: outputs/<scenario>), replaced as a whole when the run has written everything",
+    )
+    parser.add_argument("--seeds", type=positive_int, default=6, help="number of seeds (default 6)")
+    parser.add_argument("--first-seed", type=nonnegative_int, default=0, help="first seed (default 0); figures use it")
     parser.add_argument(
         "--policies",
+        type=policy_names,
         default="adaptive,adaptive_descent,lloyd_estimate,lloyd_clairvoyant,drift,random",
-        help="comma-separated policies",
+        help="comma-separated policies, each once",
     )
-    parser.add_argument("--max-cycles", type=int, default=None, help="override the episode length (decisions)")
+    parser.add_argument("--max-cycles", type=positive_int, default=None, help="override the episode length (decisions)")
     parser.add_argument(
-        "--override", default="{}", help="JSON of extra scenario overrides, e.g. '{\"grid_cells\": 48}'"
+        "--override",
+        type=json_object,
+        default={},
+        help="JSON object of extra scenario overrides, e.g. '{\"grid_cells\": 48}' (finite numbers only)",
     )
-    parser.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1), help="worker processes (default 2)")
-    parser.add_argument("--reference-samples", type=int, default=9, help="times at which H_CVT(t) is computed")
     parser.add_argument(
-        "--restarts", type=int, default=16, help="random Lloyd restarts per reference (plus warm starts)"
+        "--workers", type=positive_int, default=min(2, os.cpu_count() or 1), help="worker processes (default 2)"
     )
-    parser.add_argument("--iterations", type=int, default=100, help="Lloyd iterations per restart at most")
-    parser.add_argument("--frame-every", type=int, default=None, help="decisions between animation frames")
-    parser.add_argument("--no-animation", action="store_true", help="skip the GIF")
+    parser.add_argument("--reference-samples", type=positive_int, default=9, help="times at which H_CVT(t) is computed")
+    parser.add_argument(
+        "--restarts", type=positive_int, default=16, help="random Lloyd restarts per reference (plus warm starts)"
+    )
+    parser.add_argument("--iterations", type=positive_int, default=100, help="Lloyd iterations per restart at most")
+    parser.add_argument("--frame-every", type=positive_int, default=None, help="decisions between animation frames")
+    parser.add_argument(
+        "--no-animation",
+        action="store_true",
+        help="skip the GIF. The GIF needs imageio (the eval extra: " + EVAL_EXTRA_HINT + "); without it a run "
+        "that asks for the GIF is refused before anything runs",
+    )
     parser.add_argument("--quick", action="store_true", help="a few decisions, 2 seeds, tiny references (tests)")
     parser.add_argument(
         "--policy",
@@ -679,34 +1047,57 @@ def main(argv: list[str] | None = None) -> int:
         "env_overrides attribute, if any, sets the interface it needs",
     )
     parser.add_argument("--cache", type=Path, default=None, help="folder to keep and reuse the baselines' episodes")
+    return parser
+
+
+def _terminate(signum: int, frame: Any) -> None:
+    """SIGTERM as an exception, so that the worker pool and the staging folder are cleaned up."""
+    raise SystemExit(128 + signum)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """The CLI; returns 0, or 1 when a policy other than random failed or any episode was not finite.
+
+    Bad arguments exit with status 2 and a message naming the option (argparse).
+    """
+    parser = build_parser()
     args = parser.parse_args(argv)
 
-    from baselines.episodes import POLICY_FACTORIES
     from flowcov_env import SCENARIOS
 
     if args.scenario not in SCENARIOS:
         parser.error(f"unknown scenario {args.scenario!r}; known: {sorted(SCENARIOS)}")
-    policies = [p.strip() for p in args.policies.split(",") if p.strip()]
-    unknown = [p for p in policies if p not in POLICY_FACTORIES]
-    if unknown:
-        parser.error(f"unknown policies {unknown}; known: {list(POLICY_FACTORIES)}")
+    missing = missing_modules(animation=not args.no_animation)
+    if missing:
+        hint = " or pass --no-animation" if missing == ["imageio"] else ""
+        parser.error(f"the evaluation needs {' and '.join(missing)}, from the eval extra: {EVAL_EXTRA_HINT}{hint}")
+    policies = args.policies
     overrides = dict(EVALUATION_OVERRIDES.get(args.scenario, {}))
-    overrides.update(json.loads(args.override))
+    overrides.update(args.override)
     seeds, samples, restarts, iterations = args.seeds, args.reference_samples, args.restarts, args.iterations
     if args.quick:
         overrides["max_cycles"] = 30
         seeds, samples, restarts, iterations = min(seeds, 2), 2, 2, 15
     if args.max_cycles is not None:
         overrides["max_cycles"] = args.max_cycles
-    cycles = overrides.get("max_cycles") or SCENARIOS[args.scenario]().max_cycles
+    try:
+        cycles = SCENARIOS[args.scenario]().replace(**overrides).max_cycles
+    except (TypeError, ValueError) as error:
+        parser.error(f"--override: {error}")
     frame_every = args.frame_every or max(1, cycles // 60)
     out = args.out or Path("outputs") / args.scenario
+    try:
+        check_replaceable(out, args.cache)
+    except FileExistsError as error:
+        parser.error(f"--out: {error}")
     contenders = []
     for spec in args.policy:
         name, _, target = spec.partition("=")
         module, _, attribute = target.partition(":")
         if not (name and module and attribute):
             parser.error(f"--policy must be NAME=MODULE:ATTRIBUTE, got {spec!r}")
+        if name in policies or name in [c.name for c in contenders]:
+            parser.error(f"--policy {name}: the name is taken by another policy")
         try:
             factory = getattr(importlib.import_module(module), attribute)
         except (ImportError, AttributeError) as error:
@@ -718,25 +1109,36 @@ def main(argv: list[str] | None = None) -> int:
                 name, lambda env, f=factory, n=name: as_policy(f(env), n), dict(getattr(factory, "env_overrides", {}))
             )
         )
-    rows = evaluate(
-        args.scenario,
-        list(range(args.first_seed, args.first_seed + seeds)),
-        out,
-        policies,
-        overrides,
-        args.workers,
-        samples,
-        restarts,
-        iterations,
-        frame_every,
-        animation=not args.no_animation,
-        contenders=contenders,
-        cache=args.cache,
-        title="Policies beside the baselines" if contenders else "Baselines",
-    ).rows
+    in_main_thread = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGTERM, _terminate) if in_main_thread else None
+    try:
+        evaluation = evaluate(
+            args.scenario,
+            list(range(args.first_seed, args.first_seed + seeds)),
+            out,
+            policies,
+            overrides,
+            args.workers,
+            samples,
+            restarts,
+            iterations,
+            frame_every,
+            animation=not args.no_animation,
+            contenders=contenders,
+            cache=args.cache,
+            title="Policies beside the baselines" if contenders else "Baselines",
+        )
+    except NonFiniteResultError as error:
+        print(f"error: {error}; {out} left as it was", file=sys.stderr)
+        return 1
+    finally:
+        if in_main_thread:
+            signal.signal(signal.SIGTERM, previous)
     print((out / "results.md").read_text())
-    failed = sum(r["failures"] for r in rows if r["policy"] != "random")
-    return 1 if failed else 0
+    for row in evaluation.nonfinite:
+        print(f"error: {row['policy']}, seed {row['seed']}: {row['failure']}", file=sys.stderr)
+    failed = sum(r["failures"] for r in evaluation.rows if r["policy"] != "random")
+    return 1 if failed or evaluation.nonfinite else 0
 
 
 if __name__ == "__main__":

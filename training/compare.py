@@ -22,6 +22,9 @@ Writes into ``--out`` (default ``<log folder of the first run>/compare/<scenario
 * ``<run>.gif``: the first run's learned policy on the first seed (``render_mode="rgb_array"``, imageio);
 * ``compare.yml``: the arguments and the overrides used.
 
+Everything is written into a staging folder beside ``--out`` that replaces it as a whole at the end
+(:func:`baselines.evaluate.staged_folder`): a killed or failed comparison leaves the previous one.
+
 This is one user of the framework-agnostic scoring (:func:`baselines.evaluate.score_policies`'s machinery):
 every episode is run by the baselines' own runner and scored against the same H_CVT(t) references, so the
 numbers are comparable with ``python -m baselines.evaluate``'s. A learned policy (``training.policies.SB3Policy``
@@ -40,7 +43,8 @@ from typing import Any
 import numpy as np
 import yaml
 
-from training.train import parse_key_values
+from baselines.evaluate import EVAL_EXTRA_HINT, missing_modules, nonnegative_int, positive_int
+from training.train import key_value, parse_key_values
 
 __all__ = ["load_policy", "plot_cost_ratio", "plot_learning_curves", "write_gif", "main"]
 
@@ -213,13 +217,14 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--seeds",
         nargs="+",
-        type=int,
+        type=nonnegative_int,
         default=list(range(100, 108)),
         help="evaluation seeds (default 100–107: no training run resets to them)",
     )
     parser.add_argument(
         "--env-kwargs",
         nargs="*",
+        type=key_value,
         default=[],
         metavar="KEY=VALUE",
         help="scenario overrides for every policy (values by yaml.safe_load)",
@@ -238,39 +243,57 @@ def build_parser() -> argparse.ArgumentParser:
         help="model.zip (final) and/or best_model.zip (the best periodic evaluation's model)",
     )
     parser.add_argument("--out", default=None, help="output folder")
-    parser.add_argument("--reference-samples", type=int, default=5, help="times at which H_CVT(t) is computed")
-    parser.add_argument("--restarts", type=int, default=16, help="random Lloyd restarts per reference")
-    parser.add_argument("--iterations", type=int, default=100, help="Lloyd iterations per restart at most")
+    parser.add_argument("--reference-samples", type=positive_int, default=5, help="times at which H_CVT(t) is computed")
+    parser.add_argument("--restarts", type=positive_int, default=16, help="random Lloyd restarts per reference")
+    parser.add_argument("--iterations", type=positive_int, default=100, help="Lloyd iterations per restart at most")
     parser.add_argument("--cache", default=None, help="folder to keep and reuse the baselines' episode records")
-    parser.add_argument("--no-gif", dest="gif", action="store_false")
-    parser.add_argument("--gif-every", type=int, default=1, help="env steps per GIF frame")
-    parser.add_argument("--workers", type=int, default=2, help="worker processes for the baselines and references")
+    parser.add_argument(
+        "--no-gif",
+        dest="gif",
+        action="store_false",
+        help=f"skip the GIF; it needs imageio ({EVAL_EXTRA_HINT}), without which a run asking for it is refused",
+    )
+    parser.add_argument("--gif-every", type=positive_int, default=1, help="env steps per GIF frame")
+    parser.add_argument(
+        "--workers", type=positive_int, default=2, help="worker processes for the baselines and references"
+    )
     parser.add_argument("--no-progress", dest="progress", action="store_false")
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> Path:
-    from baselines.evaluate import EVALUATION_OVERRIDES, Contender, evaluate
+    from baselines.episodes import POLICY_FACTORIES
+    from baselines.evaluate import EVALUATION_OVERRIDES, Contender, Evaluation, evaluate
     from baselines.policy import as_factory
 
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
     runs = [Path(r) for r in args.runs]
     if not runs and (args.scenario is None or args.out is None):
-        raise SystemExit("without RUN_DIR (baselines only, e.g. to fill --cache) give --scenario and --out")
+        parser.error("without RUN_DIR (baselines only, e.g. to fill --cache) give --scenario and --out")
+    if not runs and not args.baselines:
+        parser.error("nothing to evaluate: give RUN_DIR or --baselines")
+    if len(set(args.seeds)) < len(args.seeds):
+        parser.error(f"--seeds: each seed once, got {args.seeds}")
+    unknown = [name for name in args.baselines if name not in POLICY_FACTORIES]
+    repeated = sorted({name for name in args.baselines if args.baselines.count(name) > 1})
+    if unknown or repeated:
+        parser.error(f"--baselines: unknown {unknown}, named twice {repeated}; known: {list(POLICY_FACTORIES)}")
+    missing = missing_modules(animation=bool(args.gif and runs))
+    if missing:
+        hint = " or pass --no-gif" if missing == ["imageio"] else ""
+        parser.error(f"the comparison needs {' and '.join(missing)}, from the eval extra: {EVAL_EXTRA_HINT}{hint}")
+    try:
+        env_kwargs = parse_key_values(args.env_kwargs)
+    except ValueError as error:
+        parser.error(f"--env-kwargs: {error}")
     if args.scenario is None:
         with open(runs[0] / "config.yml", encoding="utf-8") as stream:
             config = yaml.safe_load(stream)
         args.scenario = config.get("scenario") or config["arguments"]["scenario"]
     scenario = args.scenario
-    overrides = {**EVALUATION_OVERRIDES.get(scenario, {}), **parse_key_values(args.env_kwargs)}
+    overrides = {**EVALUATION_OVERRIDES.get(scenario, {}), **env_kwargs}
     out = Path(args.out) if args.out else runs[0].parent.parent / "compare" / scenario
-    out.mkdir(parents=True, exist_ok=True)
-    with open(out / "compare.yml", "w", encoding="utf-8") as stream:
-        yaml.safe_dump(
-            {**vars(args), "scenario": scenario, "overrides": overrides, "runs": [str(r) for r in runs]},
-            stream,
-            sort_keys=False,
-        )
     contenders, learned = [], []
     for which in args.model:
         suffix = "" if which == "final" else f" ({which})"
@@ -286,7 +309,30 @@ def main(argv: Sequence[str] | None = None) -> Path:
         + "; ".join(f"{p.name}: `{p.env_overrides}`" for p in learned)
         + ")."
     )
-    evaluation = evaluate(
+    groups = {c.name: c.group for c in contenders}
+
+    def write_more(evaluation: Evaluation, folder: Path) -> None:
+        """compare.yml, the pooled cost ratio, the learning curves and the GIF, beside the table."""
+        with open(folder / "compare.yml", "w", encoding="utf-8") as stream:
+            yaml.safe_dump(
+                {**vars(args), "scenario": scenario, "overrides": overrides, "runs": [str(r) for r in runs]},
+                stream,
+                sort_keys=False,
+            )
+        plot_cost_ratio(
+            evaluation.records,
+            evaluation.references,
+            groups,
+            folder / "cost_ratio.png",
+            title=f"{scenario}: H(t)/H_CVT(t), mean ± std over seeds {list(args.seeds)}",
+        )
+        plot_learning_curves(runs, folder / "learning_curves.png")
+        if args.gif and learned:
+            write_gif(
+                learned[0], scenario, args.seeds[0], overrides, folder / f"{runs[0].name}.gif", every=args.gif_every
+            )
+
+    evaluate(
         scenario,
         list(args.seeds),
         out,
@@ -303,19 +349,8 @@ def main(argv: Sequence[str] | None = None) -> Path:
         cache=Path(args.cache) if args.cache else None,
         title="Learned policies beside the baselines",
         notes=notes,
+        extra_outputs=write_more,
     )
-    records, references = evaluation.records, evaluation.references
-    groups = {c.name: c.group for c in contenders}
-    plot_cost_ratio(
-        records,
-        references,
-        groups,
-        out / "cost_ratio.png",
-        title=f"{scenario}: H(t)/H_CVT(t), mean ± std over seeds {list(args.seeds)}",
-    )
-    plot_learning_curves(runs, out / "learning_curves.png")
-    if args.gif and learned:
-        write_gif(learned[0], scenario, args.seeds[0], overrides, out / f"{runs[0].name}.gif", every=args.gif_every)
     print((out / "results.md").read_text(encoding="utf-8"))
     print(f"written to {out}")
     return out

@@ -39,9 +39,13 @@ import torch
 import yaml
 from torch import nn
 
+from baselines.evaluate import finite_float, nonnegative_int, positive_int
 from flowcov_env import BatchedFlowCoverageEnv, parallel_env
 
 __all__ = ["Arguments", "ActorCritic", "TorchPolicy", "train", "main"]
+
+#: CLI types of the flags that are not positive integers or finite numbers (the rest, by their default's type).
+ARGUMENT_TYPES = {"seed": nonnegative_int}
 
 
 @dataclasses.dataclass
@@ -316,32 +320,52 @@ class TorchPolicy:
         return {agent: mean[i] for i, agent in enumerate(agents)}
 
 
+def _key_value(text: str) -> tuple[str, Any]:
+    """Argparse type: ``KEY=VALUE`` → (key, ``yaml.safe_load(VALUE)``) (this module keeps clear of SB3's train.py)."""
+    key, sep, value = text.partition("=")
+    if not sep or not key.strip():
+        raise argparse.ArgumentTypeError(f"expected KEY=VALUE, got {text!r}")
+    try:
+        return key.strip(), yaml.safe_load(value)
+    except yaml.YAMLError as error:
+        raise argparse.ArgumentTypeError(f"{key.strip()}: the value {value!r} is not YAML ({error})") from None
+
+
 def main(argv: Sequence[str] | None = None) -> Path:
     defaults = Arguments()
     parser = argparse.ArgumentParser(prog="python -m training.torch_ppo", description=__doc__.split("\n\n")[0])
     for field in dataclasses.fields(Arguments):
         if field.name == "env_kwargs":
             continue
+        default = getattr(defaults, field.name)
+        kind = ARGUMENT_TYPES.get(field.name) or {int: positive_int, float: finite_float}.get(type(default), str)
         parser.add_argument(
             f"--{field.name.replace('_', '-')}",
-            type=type(getattr(defaults, field.name)),
-            default=getattr(defaults, field.name),
+            type=kind,
+            default=default,
+            choices=("local", "state") if field.name == "critic" else None,
+            help=f"(default: {default})",
         )
     parser.add_argument(
         "--env-kwargs",
         nargs="*",
+        type=_key_value,
         default=[],
         metavar="KEY=VALUE",
         help="ScenarioConfig overrides on top of the waypoint recipe's (values by yaml.safe_load)",
     )
     namespace = parser.parse_args(argv)
     values = {k: v for k, v in vars(namespace).items() if k != "env_kwargs"}
-    overrides = {}
-    for item in namespace.env_kwargs:
-        key, _, value = item.partition("=")
-        overrides[key] = yaml.safe_load(value)
-    args = Arguments(**values, env_kwargs={**defaults.env_kwargs, **overrides})
-    parallel_env(scenario=args.scenario, **args.env_kwargs)  # refuses a bad override before anything runs
+    args = Arguments(**values, env_kwargs={**defaults.env_kwargs, **dict(namespace.env_kwargs)})
+    if args.num_minibatches > args.num_envs * args.num_steps:
+        parser.error(
+            f"--num-minibatches {args.num_minibatches} is more than the rollout's env steps "
+            f"(--num-envs × --num-steps = {args.num_envs * args.num_steps})"
+        )
+    try:
+        parallel_env(scenario=args.scenario, **args.env_kwargs)  # refuses a bad override before anything runs
+    except (TypeError, ValueError) as error:
+        parser.error(f"--scenario/--env-kwargs: {error}")
     run_dir = train(args)
     print(f"run folder: {run_dir}")
     return run_dir

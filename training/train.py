@@ -45,8 +45,10 @@ total from where it stands), ``--threads`` and the display flags; anything else 
 from __future__ import annotations
 
 import argparse
+import collections.abc
 import copy
 import inspect
+import math
 import os
 import pickle
 import random
@@ -54,6 +56,8 @@ import re
 import shutil
 import sys
 import time
+import types
+import typing
 import warnings
 from collections import deque
 from collections.abc import Callable, Sequence
@@ -70,6 +74,7 @@ from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper, VecMonitor, VecNormalize, sync_envs_normalization
 
+from baselines.evaluate import nonnegative_int, positive_int
 from training.envs import make_vec_env, resolve_scenario, scenario_to_data
 
 __all__ = [
@@ -81,6 +86,7 @@ __all__ = [
     "validate_hyperparams",
     "resolve_policy_kwargs",
     "parse_key_values",
+    "key_value",
     "next_run_dir",
     "checkpoints",
     "train",
@@ -118,6 +124,9 @@ TRAIN_KEYS: dict[str, tuple[type, ...]] = {
 
 #: Constructor arguments set by the train script itself, never by the hyperparameters.
 RESERVED_KEYS = ("self", "policy", "env", "seed", "device", "tensorboard_log", "verbose", "_init_setup_model")
+
+#: Constructor arguments that also take a schedule (``"lin_<number>"``).
+SCHEDULABLE = ("learning_rate", "clip_range", "clip_range_vf")
 
 #: Eval env seed = training seed + this (never the training episodes).
 EVAL_SEED_OFFSET = 10_000
@@ -176,6 +185,8 @@ def _schedule(value: Any) -> Any:
         if not match:
             raise ValueError(f"a schedule must be a number or 'lin_<number>', got {value!r}")
         start = float(match.group(1))
+        if not math.isfinite(start):
+            raise ValueError(f"a schedule must start at a finite number, got {value!r}")
         return lambda progress_remaining: progress_remaining * start
     return value
 
@@ -185,9 +196,11 @@ def algo_kwargs(hyperparams: dict[str, Any]) -> dict[str, Any]:
     kwargs = {k: v for k, v in hyperparams.items() if k not in TRAIN_KEYS}
     if "policy_kwargs" in kwargs:
         kwargs["policy_kwargs"] = resolve_policy_kwargs(kwargs["policy_kwargs"])
-    for key in ("learning_rate", "clip_range", "clip_range_vf"):
+    for key in SCHEDULABLE:
         if key in kwargs:
             kwargs[key] = _schedule(kwargs[key])
+    if isinstance(kwargs.get("train_freq"), list):  # YAML has no tuples: SAC's (frequency, unit)
+        kwargs["train_freq"] = tuple(kwargs["train_freq"])
     return kwargs
 
 
@@ -196,18 +209,81 @@ def parse_key_values(items: Sequence[str] | None) -> dict[str, Any]:
     out: dict[str, Any] = {}
     for item in items or ():
         key, sep, value = item.partition("=")
-        if not sep or not key:
+        if not sep or not key.strip():
             raise ValueError(f"expected key=value, got {item!r}")
-        out[key.strip()] = yaml.safe_load(value)
+        try:
+            out[key.strip()] = yaml.safe_load(value)
+        except yaml.YAMLError as error:
+            raise ValueError(f"{key.strip()}: the value {value!r} is not YAML ({error})") from None
     return out
+
+
+def key_value(text: str) -> str:
+    """Argparse type: ``KEY=VALUE`` whose value ``yaml.safe_load`` reads (returned as given)."""
+    try:
+        parse_key_values([text])
+    except ValueError as error:
+        raise argparse.ArgumentTypeError(str(error)) from None
+    return text
+
+
+def _nonfinite(value: Any, path: str) -> list[str]:
+    """The places in a plain-data value holding NaN or ±inf (``path`` names the value)."""
+    if isinstance(value, float):
+        return [] if math.isfinite(value) else [f"{path} = {value}"]
+    if isinstance(value, dict):
+        return [found for key, item in value.items() for found in _nonfinite(item, f"{path}.{key}")]
+    if isinstance(value, (list, tuple)):
+        return [found for index, item in enumerate(value) for found in _nonfinite(item, f"{path}[{index}]")]
+    return []
+
+
+def _fits(value: Any, annotation: Any, schedulable: bool) -> bool | None:
+    """Whether a plain-data (YAML) value can be an argument annotated ``annotation``; None if the annotation
+    cannot tell (unannotated or a forward reference).
+    """
+    if annotation is inspect.Parameter.empty or isinstance(annotation, (str, typing.ForwardRef)):
+        return None
+    if annotation is Any:
+        return True
+    origin, args = typing.get_origin(annotation), typing.get_args(annotation)
+    if origin is typing.Union or origin is types.UnionType:
+        verdicts = [_fits(value, arg, schedulable) for arg in args]
+        return True if any(verdicts) else None if None in verdicts else False
+    if annotation is type(None):
+        return value is None
+    if annotation is bool:
+        return isinstance(value, bool)
+    if annotation is int:
+        return isinstance(value, int) and not isinstance(value, bool)
+    if annotation is float:
+        return isinstance(value, (int, float)) and not isinstance(value, bool)
+    if annotation is str:
+        return isinstance(value, str)
+    if annotation is dict or origin is dict:
+        return isinstance(value, dict)
+    if origin is tuple:
+        return (
+            isinstance(value, (list, tuple))
+            and len(value) == len(args)
+            and all(_fits(item, arg, False) is not False for item, arg in zip(value, args, strict=True))
+        )
+    if origin is collections.abc.Callable:
+        return schedulable and isinstance(value, str)  # "lin_<number>", resolved by _schedule
+    return False  # a class, an ActionNoise, a torch device: not plain data
 
 
 def validate_hyperparams(algo: str, hyperparams: dict[str, Any]) -> dict[str, Any]:
     """Check every hyperparameter's name and type against the train script's keys and the algorithm's
     constructor, before anything is built; returns the constructor arguments (:func:`algo_kwargs`).
 
+    A value must fit the constructor argument's annotation (``float | None`` takes a number or null, an ``int``
+    no 2.5, a schedule ``"lin_<number>"``; classes are not plain data), or its default's type where there is no
+    usable annotation; every number anywhere in the values (``policy_kwargs``, ``normalize`` ...) must be finite.
+
     Raises:
-        ValueError: an unknown algorithm or key (with the known ones), or a value of the wrong type.
+        ValueError: an unknown algorithm or key (with the known ones), a value of the wrong type or a non-finite
+            number (naming the key).
     """
     if algo not in ALGOS:
         raise ValueError(f"algo must be one of {sorted(ALGOS)}, got {algo!r}")
@@ -215,35 +291,41 @@ def validate_hyperparams(algo: str, hyperparams: dict[str, Any]) -> dict[str, An
     allowed = sorted(set(parameters) - set(RESERVED_KEYS))
     for key, value in hyperparams.items():
         if key in TRAIN_KEYS:
-            types = TRAIN_KEYS[key]
-            if isinstance(value, bool) and bool not in types or not isinstance(value, types):
+            kinds = TRAIN_KEYS[key]
+            if isinstance(value, bool) and bool not in kinds or not isinstance(value, kinds):
                 raise ValueError(
-                    f"hyperparameter {key!r} must be {' or '.join(t.__name__ for t in types)}, got {value!r}"
+                    f"hyperparameter {key!r} must be {' or '.join(t.__name__ for t in kinds)}, got {value!r}"
                 )
-            if types == (int,) and value < 1:
+            if kinds == (int,) and value < 1:
                 raise ValueError(f"hyperparameter {key!r} must be ≥ 1, got {value!r}")
             continue
         if key not in parameters or key in RESERVED_KEYS:
             raise ValueError(f"unknown hyperparameter {key!r} for {algo}; known: {sorted(TRAIN_KEYS)} and {allowed}")
-        default = parameters[key].default
-        schedulable = key in ("learning_rate", "clip_range", "clip_range_vf")
-        if isinstance(default, bool):
-            ok = isinstance(value, bool)
-        elif isinstance(default, int) and not isinstance(default, bool):
-            ok = isinstance(value, int) and not isinstance(value, bool)
-        elif isinstance(default, float):
-            ok = (
-                isinstance(value, (int, float))
-                and not isinstance(value, bool)
-                or schedulable
-                and isinstance(value, str)
+        parameter = parameters[key]
+        fits = _fits(value, parameter.annotation, key in SCHEDULABLE)
+        if fits is None:  # no usable annotation: like the default
+            default = parameter.default
+            if isinstance(default, bool):
+                fits = isinstance(value, bool)
+            elif isinstance(default, int):
+                fits = isinstance(value, int) and not isinstance(value, bool)
+            elif isinstance(default, float):
+                fits = isinstance(value, (int, float)) and not isinstance(value, bool)
+            else:
+                fits = True  # None or a class default: the constructor checks it
+        if not fits:
+            annotation = inspect.formatannotation(parameter.annotation)
+            raise ValueError(
+                f"hyperparameter {key!r} of {algo} must be {annotation} (default {parameter.default!r}), got {value!r}"
             )
-        else:
-            ok = True  # None or a class default: the constructor checks it
-        if not ok:
-            raise ValueError(f"hyperparameter {key!r} of {algo} must be like its default {default!r}, got {value!r}")
-        if isinstance(value, float) and not np.isfinite(value):
-            raise ValueError(f"hyperparameter {key!r} must be finite, got {value!r}")
+        if key in SCHEDULABLE and isinstance(value, str):
+            try:
+                _schedule(value)
+            except ValueError as error:
+                raise ValueError(f"hyperparameter {key!r} of {algo}: {error}") from None
+    bad = [found for key, value in hyperparams.items() for found in _nonfinite(value, key)]
+    if bad:
+        raise ValueError(f"hyperparameters must be finite numbers: {', '.join(bad)}")
     return algo_kwargs(hyperparams)
 
 
@@ -690,16 +772,17 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--algo", choices=sorted(ALGOS), default=None, help="(default: ppo)")
     parser.add_argument("--scenario", default=None, help="a flowcov_env preset (default: default)")
-    parser.add_argument("--seed", type=int, default=None, help="(default: 0)")
+    parser.add_argument("--seed", type=nonnegative_int, default=None, help="(default: 0)")
     parser.add_argument(
-        "--timesteps", "-n", type=int, default=None, help="agent-steps (default: the YAML's n_timesteps)"
+        "--timesteps", "-n", type=positive_int, default=None, help="agent-steps (default: the YAML's n_timesteps)"
     )
     parser.add_argument(
-        "--n-envs", type=int, default=None, help="env copies (rows = copies × vessels; default: the YAML's)"
+        "--n-envs", type=positive_int, default=None, help="env copies (rows = copies × vessels; default: the YAML's)"
     )
     parser.add_argument(
         "--env-kwargs",
         nargs="*",
+        type=key_value,
         default=[],
         metavar="KEY=VALUE",
         help="ScenarioConfig overrides, values parsed by yaml.safe_load (merged over the YAML's env_kwargs)",
@@ -708,9 +791,11 @@ def build_parser() -> argparse.ArgumentParser:
         "--hyperparams",
         "-params",
         nargs="*",
+        type=key_value,
         default=[],
         metavar="KEY=VALUE",
-        help="hyperparameter overrides, values parsed by yaml.safe_load",
+        help="hyperparameter overrides, values parsed by yaml.safe_load (checked against the algorithm's "
+        "signature: types, finite numbers)",
     )
     parser.add_argument("--hyperparams-file", default=None, help="YAML file instead of training/hyperparams/<algo>.yml")
     parser.add_argument("--log-folder", "-f", default="logs", help="root of the run folders (default: %(default)s)")
@@ -721,8 +806,8 @@ def build_parser() -> argparse.ArgumentParser:
         help="continue a run from its newest checkpoint (takes --timesteps only)",
     )
     parser.add_argument("--no-progress-bar", dest="progress_bar", action="store_false")
-    parser.add_argument("--threads", type=int, default=1, help="torch threads (default: %(default)s)")
-    parser.add_argument("--verbose", "-v", type=int, default=0)
+    parser.add_argument("--threads", type=positive_int, default=1, help="torch threads (default: %(default)s)")
+    parser.add_argument("--verbose", "-v", type=nonnegative_int, default=0)
     return parser
 
 
