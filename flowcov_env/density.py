@@ -21,6 +21,9 @@ FloatArray = NDArray[np.float64]
 
 __all__ = ["DensityConfig", "ZUO2016_SIGMAS_KM", "gaussian_kernels", "mixture_density", "grid_centres"]
 
+#: Largest kernel weight a_j accepted: H is a sum of weight × squared distance × area, and only ratios matter.
+MAX_WEIGHT = 1e12
+
 #: σ_j of the §5 preset, in km on the paper's 10 km × 10 km region (docs/model.md §1).
 ZUO2016_SIGMAS_KM = (2.0, 2.3, 2.4, 2.6, 3.6, 2.9, 2.6, 1.5, 3.0)
 
@@ -71,7 +74,7 @@ class DensityConfig:
         rows: kernel rows.
         cols: kernel columns.
         sigma_fractions: σ_j / (longer side of Q), one per kernel.
-        weights: a_j (dimensionless, ≥ 0, not all 0), used unless ``random_weights``.
+        weights: a_j (dimensionless, 0 ≤ a_j ≤ 1e12, not all 0), used unless ``random_weights``.
         random_weights: draw a_j ~ U(weight_range) per episode (seeded).
         weight_range: (low, high) for random weights, 0 ≤ low ≤ high.
         centre_jitter: each centre moves by U(−j, j)·(cell size) per axis per episode, 0 ≤ j ≤ 0.5.
@@ -95,6 +98,8 @@ class DensityConfig:
             )
         require_positive(self, "sigma_fractions")
         require_non_negative(self, "weights", "weight_range")
+        for name in ("weights", "weight_range"):  # only ratios matter; huge values overflow H's sums
+            require(self, max(getattr(self, name)) <= MAX_WEIGHT, name, f"at most {MAX_WEIGHT:g} (only ratios matter)")
         require(self, max(self.weights) > 0, "weights", "not all 0")
         low, high = self.weight_range
         require(self, low <= high and high > 0, "weight_range", "(low, high) with 0 ≤ low ≤ high, high > 0")

@@ -71,6 +71,10 @@ MAX_CYCLES_LIMIT = 10**6
 #: ‖w‖/U above which a warped scenario warns: costs grow like 1/(U − ‖w‖).
 CURRENT_SPEED_WARNING = 0.9
 
+#: Most peak current speed a scenario admits, in hull top speeds: the strongest tidal races run at about 5 m/s,
+#: a few times a survey craft's speed; beyond this the vessels are flotsam and the numbers only overflow.
+CURRENT_SPEED_LIMIT = 10.0
+
 
 @dataclass(frozen=True)
 class WaypointConfig:
@@ -144,7 +148,8 @@ class ScenarioConfig:
     warped metric also: ``metric.speed`` U above the hull's top speed through the water
     (``vessel.max_surge_speed``, nominal: with ``parameter_spread`` s a vessel may be up to a factor 1 − s
     slower, which is not checked), and U ≤ the current's peak speed over the episode plus the longest trip
-    diameter(Q)/(U − peak) (one refinement); a peak above 0.9·U warns (``UserWarning``).
+    diameter(Q)/(U − peak) (one refinement); a peak above 0.9·U warns (``UserWarning``). Whatever the metric, the
+    current's peak may not exceed ``CURRENT_SPEED_LIMIT`` (10) hull top speeds.
     """
 
     name: str = "custom"
@@ -225,6 +230,14 @@ class ScenarioConfig:
         except FieldError as error:
             raise error.within(self._field_label, "current") from None
         horizon = self.episode_duration
+        top_speed = self.vessel.max_surge_speed
+        require(
+            self,
+            self.current.max_speed(horizon) <= CURRENT_SPEED_LIMIT * top_speed,
+            "current",
+            f"at most {CURRENT_SPEED_LIMIT:g} × the hull's top speed ({top_speed:.3g} m/s) over the episode",
+            f"a peak of {self.current.max_speed(horizon):.3g} m/s",
+        )
         if self.metric.kind == "warped":
             horizon = self._check_warped_metric()
         self._check_current_is_finite(horizon)

@@ -59,7 +59,12 @@ BAD_OVERRIDES = [
     ("default", {"current": {**GAUSS_MARKOV, "speed_bounds": (0.0, INF)}}, ValueError, "current.speed_bounds[1]"),
     ("zuo2016", {"current": {"time_scale": 1e-300}}, ValueError, "current.time_scale"),
     ("zuo2016", {"current": {"amplitude": (0.0, 0.0), "time_scale": 1e-300}}, ValueError, "current must be finite"),
-    ("still_water", {"current": {**EXPONENTIAL, "slope": (1e307, 0.0)}}, ValueError, "current must be finite"),
+    (
+        "still_water",
+        {"current": {**EXPONENTIAL, "slope": (1e307, 0.0)}},
+        ValueError,
+        "current must be at most 10 × the hull",
+    ),
     ("still_water", {"current": {"velocity_xy": (0.5, 0.0)}}, ValueError, "current.velocity_xy"),
     ("default", {"current": {"kind": "vortex"}}, ValueError, "unknown current kind 'vortex'"),
     ("default", {"current": {"kind": 3}}, TypeError, "current.kind"),

@@ -154,14 +154,18 @@ def test_a_current_faster_than_the_vessel_falls_back_to_the_reference():
     _assert_stats_close(fast, reference)
 
 
-def test_kernel_status_is_clean_on_an_episode_and_panels_pass_their_check():
-    env = parallel_env(scenario="default")
+@pytest.mark.parametrize(("scenario", "action"), [("default", None), ("strong_current", 0.0)])
+def test_kernel_status_is_clean_on_an_episode_and_panels_pass_their_check(scenario, action):
+    """No copy is handed to the numpy reference on a preset's episode (random actions, or none: the fleet then
+    drifts out of Q, where trips are long and the fixed point is certified point by point).
+    """
+    env = parallel_env(scenario=scenario)
     env.reset(seed=3)
     rng = np.random.default_rng(3)
     simulation = env.simulation
     fast = simulation.model.fast_partition
     for _ in range(60):
-        env.step({a: rng.uniform(-1, 1, 2) for a in env.agents})
+        env.step({a: rng.uniform(-1, 1, 2) if action is None else np.full(2, action) for a in env.agents})
         tables = fast.tables(simulation.current_state, simulation.time)
         assert tables.panel_ok.all()
         _, status = fast._run(simulation.eta[..., :2], simulation.density, tables, False)
@@ -170,7 +174,8 @@ def test_kernel_status_is_clean_on_an_episode_and_panels_pass_their_check():
 
 @pytest.mark.parametrize("scenario", sorted(SCENARIOS))
 def test_compiled_and_numpy_pipelines_agree_over_an_episode(scenario):
-    overrides = dict(grid_cells=24, max_cycles=40, parameter_spread=0.1)
+    # the kernel certifies exact travel times to metric.tolerance, the numpy reference brackets them to rounding
+    overrides = dict(grid_cells=24, max_cycles=40, parameter_spread=0.1, metric={"tolerance": 1e-9})
     envs = [parallel_env(scenario=scenario, **overrides) for _ in range(2)]
     envs[1].simulation.model = StepModel(envs[1].config, use_kernels=False)
     assert envs[0].simulation.model.use_kernels and not envs[1].simulation.model.use_kernels

@@ -126,6 +126,7 @@ class _Tables:
     band_up: FloatArray  # (B, J + 1) 1/(1 − η) per band row, margin included
     band_dn: FloatArray  # (B, J + 1) 1/(1 + η) per band row
     mean_bounds: FloatArray  # (B, 2) W ≥ every ‖m̃‖ (m/s) and ≥ every ‖dm̃/dτ‖ (m/s²) over the table
+    slope_tail: FloatArray  # (B, J) ≥ every ‖dm̃/dτ‖ (m/s²) on panels j, j + 1, …
 
     def take(self, index: NDArray[np.int64]) -> _Tables:
         return _Tables(*(getattr(self, name)[index] for name in _FIELDS))
@@ -211,6 +212,7 @@ class FastPartition:
                     np.ones((batch, 1)),
                     np.ones((batch, 1)),
                     np.zeros((batch, 2)),
+                    np.zeros((batch, 1)),
                 )
                 self._cache.put(key, tables)
             return tables
@@ -275,6 +277,7 @@ class FastPartition:
                 up,
                 dn,
                 np.stack([w0_norm, np.zeros(batch)], axis=1),
+                np.zeros((batch, 1)),
             )
         centres = (np.arange(n_panels) + 1.0) * step
         durations = (centres[:, None] + step * _SAMPLES[None, :]).ravel()  # (J · (2NC + 1),)
@@ -301,8 +304,10 @@ class FastPartition:
         up, dn = _bands(speed, w0_norm, eps_cum, bound)
         # ‖dm̃/dτ‖ ≤ Σ_q q·|c_q| / Δ on each panel (s ∈ [−1, 1], ds/dτ = 1/Δ)
         per_dim = np.abs(coefficients[..., 1:]) @ np.arange(1.0, _NC) / step  # (B, J, 2)
-        slope = np.sqrt(per_dim[..., 0] ** 2 + per_dim[..., 1] ** 2).max(axis=1) * (1.0 + 1e-9)
-        slope = np.where(np.isfinite(slope), slope, math.inf)
+        per_panel = np.sqrt(per_dim[..., 0] ** 2 + per_dim[..., 1] ** 2) * (1.0 + 1e-9)
+        per_panel = np.where(np.isfinite(per_panel), per_panel, math.inf)
+        tail = np.maximum.accumulate(per_panel[:, ::-1], axis=1)[:, ::-1]  # the most from panel j on
+        slope = tail[:, 0]
         return _Tables(
             w0,
             np.ascontiguousarray(coefficients),
@@ -312,6 +317,7 @@ class FastPartition:
             up,
             dn,
             np.stack([bound, slope], axis=1),
+            np.ascontiguousarray(tail),
         )
 
     # ------------------------------------------------------------------ partition
@@ -385,6 +391,7 @@ class FastPartition:
             tables.band_up,
             tables.band_dn,
             tables.mean_bounds,
+            tables.slope_tail,
             labels,
             masses,
             centroids,
@@ -428,7 +435,7 @@ class FastPartition:
                 getattr(stats, field)[failed] = getattr(redo, field)
 
 
-_FIELDS = ("w0", "panels", "panel_ok", "n_panels", "delta", "band_up", "band_dn", "mean_bounds")
+_FIELDS = ("w0", "panels", "panel_ok", "n_panels", "delta", "band_up", "band_dn", "mean_bounds", "slope_tail")
 
 
 def _pad(array: NDArray, width: int, fill: float) -> NDArray:
@@ -443,7 +450,7 @@ def _pad(array: NDArray, width: int, fill: float) -> NDArray:
 def _stack(parts: list[_Tables]) -> _Tables:
     """Tables of several copies (possibly with different panel counts) as one."""
     width = max(part.panels.shape[1] for part in parts)
-    fills = {"panels": 0.0, "panel_ok": False, "band_up": math.inf, "band_dn": 0.0}
+    fills = {"panels": 0.0, "panel_ok": False, "band_up": math.inf, "band_dn": 0.0, "slope_tail": math.inf}
     arrays = {}
     for name in _FIELDS:
         values = [getattr(part, name) for part in parts]
@@ -462,6 +469,7 @@ def _merge(tables: _Tables, finer: _Tables, rows: NDArray[np.int64]) -> _Tables:
         "panel_ok": (n_panels, False),
         "band_up": (n_panels + 1, math.inf),
         "band_dn": (n_panels + 1, 0.0),
+        "slope_tail": (n_panels, math.inf),
     }
     out = {}
     for name in _FIELDS:

@@ -88,7 +88,11 @@ STATUS_BAD_PANEL = 2
 STATUS_PANEL_RANGE = 4
 STATUS_NO_CONTRACTION = 8
 
-#: Most fixed-point iterations a tile may need before its copy goes to the bracketed reference instead.
+#: Fixed-point iterations a tile runs at most on the strength of the a-priori bound; a candidate that needs
+#: more is certified point by point from its residual after them (the a-priori bound is pessimistic).
+ITERATION_BUDGET = 3
+
+#: Further iterations a point may take before its copy goes to the bracketed reference instead.
 MAX_ITERATIONS = 40
 
 
@@ -325,29 +329,84 @@ def _not_ruled_out(size, px, py, centre_x, centre_y, radius_sq, point_list, c):
 
 
 @njit(inline="always")
-def _iterations_needed(candidates, n_cand, lo, hi, contraction_rate, floor, tolerance):
-    """Fixed-point iterations k after which every candidate's iterate is within ``tolerance``·max(lo, floor)
-    of its exact time: L^k·(hi − lo) ≤ that, L = hi·rate (module docstring). −1 when a candidate's map does
-    not provably contract (L ≥ 1) or needs more than MAX_ITERATIONS.
+def _iterations_needed(candidates, n_cand, lo, hi, slope_tail, n_panels, delta, slack, floor, tolerance, certified):
+    """Fixed-point iterations k after which every certifiable candidate's iterate is within
+    ``tolerance``·max(lo, floor) of its exact time: L^k·(hi − lo) ≤ that, L = hi·rate (module docstring), rate
+    = sup ‖m̃′‖ over the panels from the candidate's lower bound on (``slope_tail``) / (U − W). A candidate
+    whose map does not provably contract there (L ≥ 1, an unbounded band) or needs more than
+    ITERATION_BUDGET is marked uncertified: it gets the budget, and its times are then certified point by
+    point (:func:`_refine`). Writes ``certified[c]``; returns k.
     """
     needed = 0
     for c in range(n_cand):
         i = candidates[c]
+        panel = min(int(lo[i] / delta), n_panels - 1)
+        rate = slope_tail[panel] / slack if slack > 0.0 else math.inf
+        certified[c] = 0
         gap = hi[i] - lo[i]
         target = tolerance * max(lo[i], floor)
         if gap <= target:
+            certified[c] = 1
             continue
-        rate = hi[i] * contraction_rate
-        if not rate < 1.0:
-            return -1
+        contraction = hi[i] * rate
+        if not contraction < 1.0:
+            continue
         k = 0
-        while gap > target:
-            gap *= rate
+        while gap > target and k <= ITERATION_BUDGET:
+            gap *= contraction
             k += 1
-            if k > MAX_ITERATIONS:
-                return -1
-        needed = max(needed, k)
+        if gap <= target:
+            certified[c] = 1
+            needed = max(needed, k)
+        else:
+            needed = ITERATION_BUDGET
     return needed
+
+
+@njit(fastmath={"contract"}, inline="always")
+def _refine(
+    gx, gy, gt, m, speed, speed_sq, mean_bound, slope_tail, tolerance, floor, panels, panel_ok, b, n_panels, delta
+):
+    """Certify the times gt of m offsets (gx, gy) point by point, iterating further where needed; returns
+    status bits.
+
+    g̃(τ) = U·τ − ‖d − τ·m̃(τ)‖ has g̃′ ≥ s = U − W − τ·sup‖m̃′‖ wherever that is positive, so a time T with
+    |g̃(T)| ≤ e·s (e = ``tolerance``·max(T, floor), s taken over [T/2, T + e]) is within e of the root. A point
+    that is not certified after MAX_ITERATIONS further iterations is reported (STATUS_NO_CONTRACTION), one
+    whose time leaves the panel table too (STATUS_OUT_OF_TABLE).
+    """
+    flags = 0
+    for q in range(m):
+        dx = gx[q]
+        dy = gy[q]
+        dd = dx * dx + dy * dy
+        times = gt[q]
+        done = False
+        for _ in range(MAX_ITERATIONS + 1):
+            if not (times > 0.0 and times < math.inf):
+                done = True
+                break
+            mx, my, jj = _panel_mean(times, panels, b, n_panels, delta)
+            if jj < 0:
+                flags |= STATUS_OUT_OF_TABLE
+                done = True
+                break
+            if not panel_ok[b, jj]:
+                flags |= STATUS_BAD_PANEL
+            error = tolerance * max(times, floor)
+            panel = min(int(0.5 * times / delta), n_panels - 1)
+            slack = speed - mean_bound - (times + error) * slope_tail[panel]
+            ex = dx - times * mx
+            ey = dy - times * my
+            residual = speed * times - math.sqrt(ex * ex + ey * ey)
+            if slack > 0.0 and abs(residual) <= error * slack:
+                done = True
+                break
+            times = straight_travel_time(dx, dy, dd, mx, my, speed_sq)
+        gt[q] = times
+        if not done:
+            flags |= STATUS_NO_CONTRACTION
+    return flags
 
 
 @njit(fastmath={"contract"})
@@ -372,6 +431,7 @@ def _partition_one(
     band_up,
     band_dn,
     mean_bounds,
+    slope_tail,
     labels,
     masses,
     centroids,
@@ -419,6 +479,7 @@ def _partition_one(
     vy = per_vessel[5]
     candidates = per_vessel_int[0]
     list_size = per_vessel_int[1]
+    certified = per_vessel_int[2]
     w0x = w0[b, 0]
     w0y = w0[b, 1]
     w0n = math.sqrt(w0x * w0x + w0y * w0y)
@@ -431,10 +492,12 @@ def _partition_one(
     inv_fast = 1.0 / (speed + w0n)
     iterate = copy_panels > 0  # the copy has mean-current panels: the exact time, by the fixed point
     iterations = 0
+    floor = 0.0
     mean_bound = mean_bounds[b, 0]
     slope_bound = mean_bounds[b, 1]
     # |dΦ̃/dτ| ≤ Φ̃·|m̃′|/(U − W): the contraction of the fixed point per second of travel time
-    contraction_rate = slope_bound / (speed - mean_bound) if mean_bound < speed else math.inf
+    slack = speed - mean_bound
+    tail = slope_tail[b]
     if iterate and not _same_bands(bins_of, b, n_panels, delta, band_up):
         _band_bins(up, copy_panels, copy_delta, BINS_PER_PANEL, bins)
         bins_of = b
@@ -495,12 +558,10 @@ def _partition_one(
                 candidates[n_cand] = i
                 n_cand += 1
         if iterate:
+            floor = tile_radius[tile] / speed
             iterations = _iterations_needed(
-                candidates, n_cand, lo, hi, contraction_rate, tile_radius[tile] / speed, tolerance
+                candidates, n_cand, lo, hi, tail, copy_panels, copy_delta, slack, floor, tolerance, certified
             )
-            if iterations < 0:  # the fixed point need not converge here: the caller uses the bracketed solve
-                flags |= STATUS_NO_CONTRACTION
-                iterations = 0
         # the likeliest owner's final time everywhere
         owner = candidates[likeliest]
         for k in range(size):
@@ -523,6 +584,11 @@ def _partition_one(
             copy_panels,
             copy_delta,
         )
+        if iterate and not certified[likeliest]:
+            flags |= _refine(
+                owner_x, owner_y, owner_final, size, speed, speed_sq, mean_bound, tail, tolerance, floor, panels,
+                panel_ok, b, copy_panels, copy_delta,
+            )  # fmt: skip
         for k in range(size):
             cost = (speed * owner_final[k]) * (speed * owner_final[k])
             best[k] = cost
@@ -533,14 +599,11 @@ def _partition_one(
         # the discs that rule the others out: drifted (D̃) when the fixed point contracts enough, else frozen
         drifted = False
         if iterate and prune:
-            error = 0.0  # ε ≥ |T̃₃,j − T̃*_j| for every candidate: L^k·(hi − lo), L = hi·rate
-            for c in range(n_cand):
-                i = candidates[c]
-                error = max(error, min(1.0, hi[i] * contraction_rate) ** iterations * (hi[i] - lo[i]))
+            # the owner's time is certified within e = tolerance·max(T̃, floor): τ = T̃ + e bounds its exact time
             low = math.inf
             high = 0.0
             for k in range(size):
-                tau[k] = (owner_final[k] + error) * (1.0 + CERTIFY_MARGIN)
+                tau[k] = (owner_final[k] + tolerance * max(owner_final[k], floor)) * (1.0 + CERTIFY_MARGIN)
                 low = min(low, tau[k])
                 high = max(high, tau[k])
             # the drifted discs are nested while |D̃′| ≤ W + τ·|m̃′| stays below U
@@ -572,7 +635,7 @@ def _partition_one(
             if not drifted:  # frozen discs: T₀,j > T̃/dn_j rules j out (its iterates are ≥ T₀,j·dn_j)
                 stretch = (1.0 + CERTIFY_MARGIN) / lower[i] if lower[i] > 0.0 else math.inf
                 for k in range(size):
-                    reach_k = owner_final[k] * stretch
+                    reach_k = (owner_final[k] + tolerance * max(owner_final[k], floor) * iterate) * stretch
                     centre_x[k] = tile_x[k0 + k] - w0x * reach_k
                     centre_y[k] = tile_y[k0 + k] - w0y * reach_k
                     radius_sq[k] = speed_sq * reach_k * reach_k * (1.0 + CERTIFY_MARGIN)
@@ -604,6 +667,11 @@ def _partition_one(
                 copy_panels,
                 copy_delta,
             )
+            if iterate and not certified[c]:
+                flags |= _refine(
+                    gx, gy, gt, m, speed, speed_sq, mean_bound, tail, tolerance, floor, panels, panel_ok, b,
+                    copy_panels, copy_delta,
+                )  # fmt: skip
             for q in range(m):
                 k = point_list[c, q]
                 cost = (speed * gt[q]) * (speed * gt[q])
@@ -711,7 +779,7 @@ def _work_arrays(n, tile_start, n_cells, n_panels):
         np.empty(n_cells),
         np.empty((most_panels + 1) * BINS_PER_PANEL, dtype=np.int64),
         np.empty((6, n)),
-        np.empty((2, n), dtype=np.int64),
+        np.empty((3, n), dtype=np.int64),
         np.empty((n, 4)),
     )
 
@@ -737,6 +805,7 @@ def partition_serial(
     band_up,
     band_dn,
     mean_bounds,
+    slope_tail,
     labels,
     masses,
     centroids,
@@ -769,6 +838,7 @@ def partition_serial(
             band_up,
             band_dn,
             mean_bounds,
+            slope_tail,
             labels,
             masses,
             centroids,
@@ -801,6 +871,7 @@ def partition_parallel(
     band_up,
     band_dn,
     mean_bounds,
+    slope_tail,
     labels,
     masses,
     centroids,
@@ -838,6 +909,7 @@ def partition_parallel(
                 band_up,
                 band_dn,
                 mean_bounds,
+                slope_tail,
                 labels,
                 masses,
                 centroids,
@@ -977,3 +1049,215 @@ def euclidean_parallel(
             scratch[5],
         )
         status[b] = 0
+
+
+#: Relative margin by which a vessel's least squared distance to a tile must exceed the least farthest one
+#: before the Euclidean kernel leaves it out of the tile (rounding in the box arithmetic).
+EUCLIDEAN_MARGIN = 1e-9
+
+
+@njit(fastmath={"reassoc", "nsz", "contract"}, inline="always")
+def _euclidean_tiles_one(
+    b,
+    positions,
+    tile_x,
+    tile_y,
+    tile_start,
+    tile_box,
+    tile_point,
+    density,
+    cell_area,
+    labels,
+    masses,
+    centroids,
+    cell_costs,
+    unreachable,
+    vx,
+    vy,
+    candidates,
+    sums,
+    best,
+    owner_of,
+):
+    """Euclidean partition of copy ``b`` tile by tile: a vessel whose least squared distance to a tile's box
+    exceeds the least farthest squared distance of any vessel owns none of its points and is left out; a tile
+    with one candidate goes to it whole (no comparisons), the others compare their candidates only, candidate
+    by candidate over the tile's points (a vectorised loop; ties to the lowest index, as argmin).
+    ``vx``, ``vy`` (n,), ``candidates`` (n,) int, ``sums`` (n, 4), ``best`` and ``owner_of`` (largest tile,)
+    are work arrays.
+    """
+    n = positions.shape[1]
+    for i in range(n):
+        vx[i] = positions[b, i, 0]
+        vy[i] = positions[b, i, 1]
+        for column in range(4):
+            sums[i, column] = 0.0
+    for tile in range(tile_start.shape[0] - 1):
+        x_lo = tile_box[tile, 0]
+        x_hi = tile_box[tile, 1]
+        y_lo = tile_box[tile, 2]
+        y_hi = tile_box[tile, 3]
+        least_far = math.inf
+        for i in range(n):
+            far_x = max(vx[i] - x_lo, x_hi - vx[i])
+            far_y = max(vy[i] - y_lo, y_hi - vy[i])
+            least_far = min(least_far, far_x * far_x + far_y * far_y)
+        least_far *= 1.0 + EUCLIDEAN_MARGIN
+        n_cand = 0
+        for i in range(n):
+            near_x = max(x_lo - vx[i], 0.0, vx[i] - x_hi)
+            near_y = max(y_lo - vy[i], 0.0, vy[i] - y_hi)
+            if near_x * near_x + near_y * near_y <= least_far:
+                candidates[n_cand] = i
+                n_cand += 1
+        k0 = tile_start[tile]
+        size = tile_start[tile + 1] - k0
+        first = candidates[0]
+        px = vx[first]
+        py = vy[first]
+        for k in range(size):
+            dx = tile_x[k0 + k] - px
+            dy = tile_y[k0 + k] - py
+            best[k] = dx * dx + dy * dy
+            owner_of[k] = first
+        for c in range(1, n_cand):
+            i = candidates[c]
+            px = vx[i]
+            py = vy[i]
+            for k in range(size):
+                dx = tile_x[k0 + k] - px
+                dy = tile_y[k0 + k] - py
+                cost = dx * dx + dy * dy
+                closer = cost < best[k]
+                best[k] = cost if closer else best[k]
+                owner_of[k] = i if closer else owner_of[k]
+        for k in range(size):
+            owner = owner_of[k]
+            point = tile_point[k0 + k]
+            labels[b, point] = owner
+            weight = density[b, point] * cell_area
+            sums[owner, 0] += weight
+            sums[owner, 1] += weight * tile_x[k0 + k]
+            sums[owner, 2] += weight * tile_y[k0 + k]
+            sums[owner, 3] += weight * best[k]
+    for i in range(n):
+        mass = sums[i, 0]
+        masses[b, i] = mass
+        cell_costs[b, i] = sums[i, 3]
+        if mass > 0.0:
+            centroids[b, i, 0] = sums[i, 1] / mass
+            centroids[b, i, 1] = sums[i, 2] / mass
+        else:  # an empty cell's centroid is the vessel itself
+            centroids[b, i, 0] = vx[i]
+            centroids[b, i, 1] = vy[i]
+    unreachable[b] = 0.0
+
+
+@njit(inline="always")
+def _euclidean_work(n, tile_start):
+    """The work arrays of :func:`_euclidean_tiles_one`."""
+    largest = 0
+    for tile in range(tile_start.shape[0] - 1):
+        largest = max(largest, tile_start[tile + 1] - tile_start[tile])
+    return (
+        np.empty((2, n)),
+        np.empty(n, dtype=np.int64),
+        np.empty((n, 4)),
+        np.empty(largest),
+        np.empty(largest, dtype=np.int64),
+    )
+
+
+@njit
+def euclidean_tiles_serial(
+    positions,
+    tile_x,
+    tile_y,
+    tile_start,
+    tile_box,
+    tile_point,
+    density,
+    cell_area,
+    labels,
+    masses,
+    centroids,
+    cell_costs,
+    unreachable,
+    status,
+):
+    """:func:`_euclidean_tiles_one` for every copy, one after the other."""
+    scratch, candidates, sums, best, owner_of = _euclidean_work(positions.shape[1], tile_start)
+    for b in range(positions.shape[0]):
+        _euclidean_tiles_one(
+            b,
+            positions,
+            tile_x,
+            tile_y,
+            tile_start,
+            tile_box,
+            tile_point,
+            density,
+            cell_area,
+            labels,
+            masses,
+            centroids,
+            cell_costs,
+            unreachable,
+            scratch[0],
+            scratch[1],
+            candidates,
+            sums,
+            best,
+            owner_of,
+        )
+        status[b] = 0
+
+
+@njit(parallel=True)
+def euclidean_tiles_parallel(
+    positions,
+    tile_x,
+    tile_y,
+    tile_start,
+    tile_box,
+    tile_point,
+    density,
+    cell_area,
+    labels,
+    masses,
+    centroids,
+    cell_costs,
+    unreachable,
+    status,
+):
+    """:func:`euclidean_tiles_serial` with the copies spread over the cores in contiguous chunks (each copy's
+    arithmetic is the serial one: bit-identical results).
+    """
+    batch = positions.shape[0]
+    chunks = min(batch, PARALLEL_CHUNKS)
+    for chunk in prange(chunks):
+        scratch, candidates, sums, best, owner_of = _euclidean_work(positions.shape[1], tile_start)
+        for b in range(chunk * batch // chunks, (chunk + 1) * batch // chunks):
+            _euclidean_tiles_one(
+                b,
+                positions,
+                tile_x,
+                tile_y,
+                tile_start,
+                tile_box,
+                tile_point,
+                density,
+                cell_area,
+                labels,
+                masses,
+                centroids,
+                cell_costs,
+                unreachable,
+                scratch[0],
+                scratch[1],
+                candidates,
+                sums,
+                best,
+                owner_of,
+            )
+            status[b] = 0

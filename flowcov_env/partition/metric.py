@@ -24,7 +24,7 @@ from typing import Literal
 import numpy as np
 from numpy.typing import NDArray
 
-from flowcov_env.currents import CurrentField
+from flowcov_env.currents import CurrentField, _expand_time
 from flowcov_env.validation import check_fields, require
 
 FloatArray = NDArray[np.float64]
@@ -105,60 +105,82 @@ def exact_travel_time(
 ) -> FloatArray:
     """T solving ‖d − D(T)‖ = U·T for a uniform time-varying current, by a bracketed solve (docs/model.md §4).
 
-    ``offset`` is (*batch, ..., 2) with the current's batch shape leading; returns (*batch, ...) s. The bracket
-    starts at [0, T₀] (T₀ the frozen-current time, or ‖d‖/U) and doubles its upper end until g(T) =
-    U·T − ‖d − D(T)‖ ≥ 0 there; the Illinois variant of regula falsi then closes it to ``rtol`` relative.
-    While U exceeds ‖w‖ over the trip the root is unique (g is strictly increasing). A point whose bracket
-    never closes (U ≤ ‖w‖ against the flow) is unreachable: +inf.
+    ``offset`` is (*batch, ..., 2) with the current's batch shape leading; returns (*batch, ...) s. Two
+    fixed-point iterations from the frozen-current time give a guess T₂ and the bracket [T₂(1 − δ), T₂(1 + δ)]
+    (δ = 1e-3); where g(T) = U·T − ‖d − D(T)‖ does not change sign over it, the bracket is [0, T₂] with the
+    upper end doubled until g ≥ 0 there. The Illinois variant of regula falsi then closes every bracket to
+    ``rtol`` relative. While U exceeds ‖w‖ over the trip the root is unique (g is strictly increasing). A
+    point whose bracket never closes (U ≤ ‖w‖ against the flow) is unreachable: +inf.
 
     Raises:
         FloatingPointError: the current's displacement is not finite, or a bracket did not close.
     """
     offset = np.asarray(offset, dtype=np.float64)
-    dd = np.sqrt(np.einsum("...k,...k->...", offset, offset))
     if current.mean_is_present:  # D(T) = T·w(t): the closed form is the root
         return travel_time(offset, _present_current(current, current_state, t, offset.ndim), speed)
+    shape = offset.shape[:-1]
+    state = np.asarray(current_state, dtype=np.float64)
+    state = state.reshape(state.shape[:-1] + (1,) * (len(shape) - (state.ndim - 1)) + state.shape[-1:])
+    # one flat batch axis: every point carries its own clock and state (the currents' batch convention)
+    count = int(np.prod(shape, dtype=np.int64))
+    flat_state = np.broadcast_to(state, shape + state.shape[-1:]).reshape(count, state.shape[-1])
+    flat_t = np.broadcast_to(_expand_time(t, len(shape)), shape).reshape(-1)
+    flat = offset.reshape(-1, 2)
+    distance = np.sqrt(np.einsum("pk,pk->p", flat, flat))
 
-    def residual(times: FloatArray) -> FloatArray:
-        drift = current.displacement(current_state, t, times)
+    def residual(index: NDArray[np.int64], times: FloatArray) -> FloatArray:
+        drift = current.displacement(flat_state[index], flat_t[index], times)
         if not np.all(np.isfinite(drift)):
             raise FloatingPointError(f"{type(current).__name__}.displacement is not finite over the trip")
-        gap = offset - drift
-        return speed * times - np.sqrt(np.einsum("...k,...k->...", gap, gap))
+        gap = flat[index] - drift
+        return speed * times - np.sqrt(np.einsum("pk,pk->p", gap, gap))
 
-    frozen = travel_time(offset, _present_current(current, current_state, t, offset.ndim), speed)
-    high = np.where(np.isfinite(frozen) & (frozen > 0.0), frozen, dd / speed)
-    g_high = residual(high)
-    for _ in range(64):  # ‖D(T)‖ ≤ max‖w‖·T: the doubling stops once U·T beats that
-        short = (g_high < 0.0) & (dd > 0.0)
-        if not short.any():
-            break
-        high = np.where(short, 2.0 * high, high)
-        g_high = np.where(short, residual(high), g_high)
-    reachable = (g_high >= 0.0) | (dd == 0.0)
-    low = np.zeros_like(high)
-    g_low = -dd
-    side = np.zeros(high.shape, dtype=np.int8)  # the end that moved last (Illinois: halve the other's g)
-    guess = high.copy()
+    result = np.zeros(distance.shape)
+    moving = np.flatnonzero(distance > 0.0)
+    guess = warped_travel_time(flat[moving], current, flat_state[moving], flat_t[moving], speed, 2)
+    guess = np.where(np.isfinite(guess) & (guess > 0.0), guess, distance[moving] / speed)
+    low, high = guess * (1.0 - 1e-3), guess * (1.0 + 1e-3)
+    g_low, g_high = residual(moving, low), residual(moving, high)
+    wide = ~((g_low <= 0.0) & (g_high >= 0.0))
+    if wide.any():  # the guess is off: [0, T₂], the upper end doubled until g ≥ 0
+        index = moving[wide]
+        low[wide], g_low[wide], high[wide] = 0.0, -distance[index], guess[wide]
+        g_wide = residual(index, high[wide])
+        for _ in range(64):  # ‖D(T)‖ ≤ max‖w‖·T: the doubling stops once U·T beats that
+            short = g_wide < 0.0
+            if not short.any():
+                break
+            grow = np.flatnonzero(wide)[short]
+            high[grow] *= 2.0
+            g_wide[short] = residual(moving[grow], high[grow])
+        g_high[wide] = g_wide
+    reachable = g_high >= 0.0
+    side = np.zeros(moving.shape, dtype=np.int8)  # the end that moved last (Illinois: halve the other's g)
+    answer = 0.5 * (low + high)  # the last point evaluated (the bracket may close from one side only)
+    open_ = np.flatnonzero(reachable & (high - low > rtol * high))
     for _ in range(MAX_BRACKET_STEPS):
-        open_ = reachable & (high - low > rtol * high) & (dd > 0.0)
-        if not open_.any():
+        if not open_.size:
             break
+        lo, hi, g_lo, g_hi = low[open_], high[open_], g_low[open_], g_high[open_]
         with np.errstate(divide="ignore", invalid="ignore"):
-            guess = np.where(open_, high - g_high * (high - low) / (g_high - g_low), guess)
-        guess = np.where(open_ & ~((guess > low) & (guess < high)), 0.5 * (low + high), guess)
-        g_guess = np.where(open_, residual(np.where(open_, guess, high)), 0.0)
-        up = open_ & (g_guess < 0.0)
-        down = open_ & (g_guess >= 0.0)
-        g_high = np.where(up & (side == -1), 0.5 * g_high, g_high)
-        g_low = np.where(down & (side == 1), 0.5 * g_low, g_low)
-        low, g_low = np.where(up, guess, low), np.where(up, g_guess, g_low)
-        high, g_high = np.where(down, guess, high), np.where(down, g_guess, g_high)
-        side = np.where(up, np.int8(-1), np.where(down, np.int8(1), side))
+            x = hi - g_hi * (hi - lo) / (g_hi - g_lo)
+        x = np.where((x > lo) & (x < hi), x, 0.5 * (lo + hi))
+        g_x = residual(moving[open_], x)
+        answer[open_] = x
+        up = g_x < 0.0
+        last = side[open_]
+        g_high[open_] = np.where(up & (last == -1), 0.5 * g_hi, g_hi)
+        g_low[open_] = np.where(~up & (last == 1), 0.5 * g_lo, g_lo)
+        low[open_] = np.where(up, x, lo)
+        g_low[open_] = np.where(up, g_x, g_low[open_])
+        high[open_] = np.where(up, hi, x)
+        g_high[open_] = np.where(up, g_high[open_], g_x)
+        side[open_] = np.where(up, -1, 1)
+        open_ = open_[(high[open_] - low[open_] > rtol * high[open_]) & (g_x != 0.0)]
     else:
         raise FloatingPointError(f"the travel-time bracket did not close in {MAX_BRACKET_STEPS} steps")
-    times = np.where(reachable, 0.5 * (low + high), np.inf)
-    return np.where(dd == 0.0, 0.0, times)
+    result[moving] = np.where(reachable, answer, np.inf)
+    return result.reshape(shape)
 
 
 def warped_travel_time(
