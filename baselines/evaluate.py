@@ -22,8 +22,9 @@ estimated cell masses, and the information used), ``episodes.csv`` (one row per 
 controller), all for the first seed.
 
 The outputs are written into a staging folder beside ``--out`` (``.<name>.tmp-<pid>``) that then replaces
-``--out`` as a whole (:func:`staged_folder`): a run killed or failing at any point leaves the previous run's
-folder as it was, and a finished one leaves nothing of the previous run (no GIF after ``--no-animation``).
+``--out`` as a whole (:func:`baselines.outputs.staged_folder`): a run killed or failing at any point leaves the
+previous run's folder as it was, and a finished one leaves nothing of the previous run (no GIF after
+``--no-animation``).
 A folder holding anything but a previous run's outputs (no ``results.csv``) is refused as ``--out``. Episode
 records kept by ``--cache`` inside ``--out`` are carried over. The GIF needs imageio (the ``eval`` extra); a run
 that asks for it without imageio is refused before anything runs (pass ``--no-animation``).
@@ -31,7 +32,7 @@ that asks for it without imageio is refused before anything runs (pass ``--no-an
 Bad arguments exit with status 2 and a message naming the option. An episode with a NaN or infinite cost,
 effort or distance is a failure of its policy, never a number in the table, and makes the CLI exit 1 (as
 does a failure of any policy but random); a NaN or infinite H_CVT reference stops the run with status 1.
-Worker processes end with the evaluation, killed or not (:func:`worker_pool`).
+Worker processes end with the evaluation, killed or not (:func:`baselines.workers.worker_pool`).
 
 Definitions (all per episode, then over seeds):
 
@@ -62,27 +63,34 @@ from __future__ import annotations
 
 import argparse
 import csv
-import glob
 import hashlib
 import importlib
 import json
 import math
 import os
 import pickle
-import shutil
-import signal
 import sys
-import threading
 import time
-from collections.abc import Callable, Iterator, Mapping, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
-from contextlib import contextmanager
+from collections.abc import Callable, Mapping, Sequence
+from concurrent.futures import as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, NoReturn
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
+from tqdm import tqdm
+
+from baselines.arguments import (
+    EVAL_EXTRA_HINT,
+    json_object,
+    missing_modules,
+    nonnegative_int,
+    policy_names,
+    positive_int,
+)
+from baselines.outputs import check_replaceable, staged_folder
+from baselines.workers import sigterm_as_exit, worker_pool
 
 FloatArray = NDArray[np.float64]
 
@@ -103,14 +111,6 @@ __all__ = [
     "NonFiniteResultError",
     "nonfinite_problem",
     "check_references",
-    "worker_pool",
-    "staged_folder",
-    "check_replaceable",
-    "positive_int",
-    "nonnegative_int",
-    "finite_float",
-    "json_object",
-    "missing_modules",
 ]
 
 #: Baselines run beside scored policies by default.
@@ -166,91 +166,9 @@ TABLE_COLUMNS = (
 FINITE_METRICS = ("final_ratio", "final_ratio_star", "integrated_ratio", "effort", "final_e")
 EPISODE_METRICS = (*FINITE_METRICS, "settle_time", "final_beta", "final_mass_error")
 
-#: What the eval extra brings that the CLI needs: the progress bars always, imageio for ``episode.gif``.
-EVAL_EXTRA_HINT = "pip install 'flowcov_env[eval]'"
-
 
 class NonFiniteResultError(ValueError):
     """A reference the table divides by is NaN, infinite or not positive: no score would mean anything."""
-
-
-# ---------------------------------------------------------------------------------------- argument types
-def _bounded_int(text: str, minimum: int) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
-    if value < minimum:
-        raise argparse.ArgumentTypeError(f"must be an integer ≥ {minimum}, got {value}")
-    return value
-
-
-def positive_int(text: str) -> int:
-    """Argparse type: an integer ≥ 1 (the error names the option)."""
-    return _bounded_int(text, 1)
-
-
-def nonnegative_int(text: str) -> int:
-    """Argparse type: an integer ≥ 0."""
-    return _bounded_int(text, 0)
-
-
-def _finite_float(text: str) -> float:
-    value = float(text)
-    if not math.isfinite(value):
-        raise ValueError(f"non-finite number {text}")
-    return value
-
-
-def finite_float(text: str) -> float:
-    """Argparse type: a finite number (``nan``, ``inf`` refused)."""
-    try:
-        return _finite_float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a finite number, got {text!r}") from None
-
-
-def _refuse_constant(name: str) -> NoReturn:
-    raise ValueError(f"non-finite number {name}")
-
-
-def json_object(text: str) -> dict[str, Any]:
-    """Argparse type: a JSON object (``{...}``) whose numbers are all finite (``NaN``, ``Infinity``, 1e999 refused)."""
-    try:
-        value = json.loads(text, parse_constant=_refuse_constant, parse_float=_finite_float)
-    except ValueError as error:  # json.JSONDecodeError is a ValueError
-        raise argparse.ArgumentTypeError(f"not a JSON object of finite numbers ({error}): {text!r}") from None
-    if not isinstance(value, dict):
-        raise argparse.ArgumentTypeError(f"must be a JSON object {{...}}, got a {type(value).__name__}: {text!r}")
-    return value
-
-
-def policy_names(text: str) -> list[str]:
-    """Argparse type: comma-separated names of :data:`baselines.episodes.POLICY_FACTORIES`, each once."""
-    from baselines.episodes import POLICY_FACTORIES
-
-    names = [name.strip() for name in text.split(",")]
-    if "" in names:
-        raise argparse.ArgumentTypeError(f"empty policy name in {text!r}; known: {','.join(POLICY_FACTORIES)}")
-    unknown = [name for name in names if name not in POLICY_FACTORIES]
-    if unknown:
-        raise argparse.ArgumentTypeError(f"unknown policies {unknown}; known: {','.join(POLICY_FACTORIES)}")
-    repeated = sorted({name for name in names if names.count(name) > 1})
-    if repeated:
-        raise argparse.ArgumentTypeError(f"policies named twice: {repeated}")
-    return names
-
-
-def missing_modules(animation: bool) -> list[str]:
-    """The optional modules an evaluation needs that do not import here (the eval extra's)."""
-    needed = ["tqdm"] + (["imageio"] if animation else [])
-    missing = []
-    for name in needed:
-        try:
-            importlib.import_module(name)
-        except ImportError:
-            missing.append(name)
-    return missing
 
 
 def _interval(values: FloatArray) -> tuple[float, float, float]:
@@ -369,76 +287,6 @@ def write_tables(rows: list[dict[str, Any]], out: Path, header: str) -> None:
     (out / "results.md").write_text("\n".join(lines) + "\n")
 
 
-def _run(args: tuple) -> Any:
-    from baselines.episodes import run_episode
-
-    return run_episode(*args)
-
-
-# ---------------------------------------------------------------------------------------- worker processes
-PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
-
-
-def _end_with_parent(parent: int) -> None:
-    """Pool initializer: one BLAS thread, and this worker ends when ``parent`` (the process that started the
-    pool) does.
-
-    On Linux the kernel kills the worker when its parent dies (``prctl(PR_SET_PDEATHSIG)``); everywhere a daemon
-    thread also ends it once it is re-parented or ``parent`` is gone (a fork server between them, the parent
-    dead before this ran, no prctl).
-    """
-    from baselines.episodes import single_blas_thread
-
-    single_blas_thread()
-    if sys.platform.startswith("linux") and os.getppid() == parent:
-        import ctypes
-
-        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
-    threading.Thread(target=_watch_parent, args=(parent, os.getppid()), name="watch-parent", daemon=True).start()
-
-
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
-
-
-def _watch_parent(parent: int, ppid: int) -> None:
-    while os.getppid() == ppid and _alive(parent):
-        time.sleep(0.2)
-    os._exit(1)
-
-
-@contextmanager
-def worker_pool(workers: int) -> Iterator[ProcessPoolExecutor]:
-    """A process pool whose workers end with this process (:func:`_end_with_parent`); on any exception
-    here (KeyboardInterrupt, SystemExit from SIGTERM in :func:`main`) the workers are terminated at once
-    instead of finishing their episodes.
-    """
-    pool = ProcessPoolExecutor(max_workers=workers, initializer=_end_with_parent, initargs=(os.getpid(),))
-    try:
-        yield pool
-    except BaseException:
-        processes = list((getattr(pool, "_processes", None) or {}).values())
-        pool.shutdown(wait=False, cancel_futures=True)
-        for process in processes:
-            process.terminate()
-        for process in processes:
-            process.join(timeout=5)
-        raise
-    pool.shutdown(wait=True)
-
-
-def _solve(args: tuple) -> Any:
-    from baselines.references import solve_reference
-
-    return solve_reference(*args)
-
-
 @dataclass(frozen=True)
 class Contender:
     """A policy scored beside the baselines (it runs in this process: it need not be picklable).
@@ -485,8 +333,6 @@ def collect_records(
     processes (kept in and reused from ``cache`` when given), the contenders here with their interface.
     The first seed's episodes keep the detail the figures need.
     """
-    from tqdm import tqdm
-
     from baselines.episodes import run_episode, single_blas_thread
 
     single_blas_thread()
@@ -513,7 +359,7 @@ def collect_records(
     )
     if todo:
         with worker_pool(workers) as pool:
-            futures = {pool.submit(_run, job): job for job in todo}
+            futures = {pool.submit(run_episode, *job): job for job in todo}
             for future in as_completed(futures):
                 record = future.result()
                 _store(cache, futures[future], record)
@@ -577,10 +423,8 @@ def solve_references(
     """H_CVT(t) per seed at ``samples`` times of its episode (shared between seeds where identical), warm-started
     from the final positions of the seed's clairvoyant Lloyd and adaptive episodes, and H* at the end.
     """
-    from tqdm import tqdm
-
     from baselines.episodes import make_env
-    from baselines.references import reference_task
+    from baselines.references import reference_task, solve_reference
 
     env = make_env(scenario, overrides)
     config, grid = env.config, env.grid
@@ -605,7 +449,7 @@ def solve_references(
         futures = {}
         for key, task in tasks.items():
             starts = np.stack(warm[key]) if key in warm else None
-            futures[pool.submit(_solve, (task, restarts, iterations, starts, 0, True))] = key
+            futures[pool.submit(solve_reference, task, restarts, iterations, starts, 0, True)] = key
         for future in as_completed(futures):
             solved[futures[future]] = future.result()
             bar.update()
@@ -700,82 +544,6 @@ def score_records(
     return summarise(metrics, information, failures), episode_rows
 
 
-def _recover(out: Path) -> None:
-    """Clear what a killed run left beside ``out``: its staging folder (unless that run is still alive), and
-    the previous result moved aside by an unfinished swap (put back when ``out`` is missing, else removed).
-    """
-    prefix = glob.escape(f".{out.name}.")
-    for path in out.parent.glob(f"{prefix}tmp-*"):
-        pid = path.name.rpartition("-")[2]
-        if path.is_dir() and not (pid.isdigit() and int(pid) != os.getpid() and _alive(int(pid))):
-            shutil.rmtree(path, ignore_errors=True)
-    for path in sorted(out.parent.glob(f"{prefix}old-*"), key=lambda p: p.stat().st_mtime, reverse=True):
-        if not path.is_dir():
-            continue
-        if not out.exists():
-            os.replace(path, out)
-        else:
-            shutil.rmtree(path, ignore_errors=True)
-
-
-def check_replaceable(out: Path, cache: Path | None = None) -> None:
-    """Refuse an output folder that holds anything but a previous run's outputs (``results.csv``) or the cache:
-    it is replaced as a whole (:func:`staged_folder`), so ``--out ~`` must not be taken.
-
-    Raises:
-        FileExistsError: naming the folder.
-    """
-    out = Path(out)
-    if not out.exists():
-        return
-    if not out.is_dir():
-        raise FileExistsError(f"{out} is a file, not an output folder")
-    entries = {path.name for path in out.iterdir()}
-    if cache is not None and Path(cache).resolve().is_relative_to(out.resolve()):
-        inside = Path(cache).resolve().relative_to(out.resolve()).parts
-        kept = (lambda name: name != inside[0]) if inside else (lambda name: not name.endswith(".pkl"))
-        entries = set(filter(kept, entries))
-    if entries and "results.csv" not in entries:
-        raise FileExistsError(
-            f"{out} holds {len(entries)} entries but no results.csv: it is not an evaluation's output folder, and an "
-            "evaluation replaces its output folder as a whole; choose another one or empty it"
-        )
-
-
-@contextmanager
-def staged_folder(out: Path, cache: Path | None = None) -> Iterator[Path]:
-    """A fresh folder to write a run's outputs into, swapped into place as ``out`` when the block succeeds.
-
-    The folder is the sibling ``.<name>.tmp-<pid>``; the swap is two renames (old ``out`` → ``.<name>.old-<pid>``,
-    staging → ``out``) and the old one is then removed, so ``out`` holds the previous run's outputs or this
-    run's, never a mix, and nothing this run did not write. A failure in the block removes the staging folder
-    and leaves ``out`` as it was; a kill between the two renames is undone by the next run (:func:`_recover`).
-    Episode records kept in a ``cache`` inside ``out`` are moved along, so a later run still reuses them.
-    """
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    _recover(out)
-    check_replaceable(out, cache)
-    staging = out.parent / f".{out.name}.tmp-{os.getpid()}"
-    backup = out.parent / f".{out.name}.old-{os.getpid()}"
-    shutil.rmtree(staging, ignore_errors=True)
-    staging.mkdir()
-    try:
-        yield staging
-        if cache is not None and Path(cache).resolve().is_relative_to(out.resolve()):
-            kept = staging / Path(cache).resolve().relative_to(out.resolve())
-            kept.mkdir(parents=True, exist_ok=True)
-            for path in Path(cache).glob("*.pkl"):
-                os.replace(path, kept / path.name)
-        if out.exists():
-            os.replace(out, backup)
-        os.replace(staging, out)
-    except BaseException:
-        shutil.rmtree(staging, ignore_errors=True)
-        raise
-    shutil.rmtree(backup, ignore_errors=True)
-
-
 def write_outputs(
     rows: list[dict[str, Any]],
     episode_rows: list[dict[str, Any]],
@@ -788,7 +556,8 @@ def write_outputs(
     extra: Callable[[Path], None] | None = None,
 ) -> None:
     """``results.md``/``results.csv``, ``episodes.csv``, ``references.json`` and the first seed's figures, then
-    whatever ``extra(folder)`` writes, all into a staging folder swapped in as ``out`` (:func:`staged_folder`).
+    whatever ``extra(folder)`` writes, all into a staging folder swapped in as ``out``
+    (:func:`~baselines.outputs.staged_folder`).
     """
     from baselines import figures
 
@@ -897,11 +666,12 @@ def evaluate(
 
     ``policies`` are baseline names; ``contenders`` any other policies (:func:`score_policies`); ``notes``
     are added to the table's header; ``extra_outputs(evaluation, folder)`` writes more files beside the table
-    (``out`` is replaced as a whole when everything is written: :func:`staged_folder`).
+    (``out`` is replaced as a whole when everything is written: :func:`~baselines.outputs.staged_folder`).
 
     Raises:
-        ImportError: ``animation`` without imageio, or no tqdm (the eval extra), before anything runs.
-        FileExistsError: ``out`` holds something else than a previous run's outputs (:func:`check_replaceable`).
+        ImportError: ``animation`` without imageio (the eval extra), before anything runs.
+        FileExistsError: ``out`` holds something else than a previous run's outputs
+            (:func:`~baselines.outputs.check_replaceable`).
         NonFiniteResultError: a reference is NaN, infinite or not positive; ``out`` is left as it was.
     """
     missing = missing_modules(animation)
@@ -1050,11 +820,6 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _terminate(signum: int, frame: Any) -> None:
-    """SIGTERM as an exception, so that the worker pool and the staging folder are cleaned up."""
-    raise SystemExit(128 + signum)
-
-
 def main(argv: list[str] | None = None) -> int:
     """The CLI; returns 0, or 1 when a policy other than random failed or any episode was not finite.
 
@@ -1069,8 +834,8 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"unknown scenario {args.scenario!r}; known: {sorted(SCENARIOS)}")
     missing = missing_modules(animation=not args.no_animation)
     if missing:
-        hint = " or pass --no-animation" if missing == ["imageio"] else ""
-        parser.error(f"the evaluation needs {' and '.join(missing)}, from the eval extra: {EVAL_EXTRA_HINT}{hint}")
+        hint = f"from the eval extra: {EVAL_EXTRA_HINT} or pass --no-animation"
+        parser.error(f"the evaluation needs {' and '.join(missing)}, {hint}")
     policies = args.policies
     overrides = dict(EVALUATION_OVERRIDES.get(args.scenario, {}))
     overrides.update(args.override)
@@ -1109,31 +874,27 @@ def main(argv: list[str] | None = None) -> int:
                 name, lambda env, f=factory, n=name: as_policy(f(env), n), dict(getattr(factory, "env_overrides", {}))
             )
         )
-    in_main_thread = threading.current_thread() is threading.main_thread()
-    previous = signal.signal(signal.SIGTERM, _terminate) if in_main_thread else None
-    try:
-        evaluation = evaluate(
-            args.scenario,
-            list(range(args.first_seed, args.first_seed + seeds)),
-            out,
-            policies,
-            overrides,
-            args.workers,
-            samples,
-            restarts,
-            iterations,
-            frame_every,
-            animation=not args.no_animation,
-            contenders=contenders,
-            cache=args.cache,
-            title="Policies beside the baselines" if contenders else "Baselines",
-        )
-    except NonFiniteResultError as error:
-        print(f"error: {error}; {out} left as it was", file=sys.stderr)
-        return 1
-    finally:
-        if in_main_thread:
-            signal.signal(signal.SIGTERM, previous)
+    with sigterm_as_exit():
+        try:
+            evaluation = evaluate(
+                args.scenario,
+                list(range(args.first_seed, args.first_seed + seeds)),
+                out,
+                policies,
+                overrides,
+                args.workers,
+                samples,
+                restarts,
+                iterations,
+                frame_every,
+                animation=not args.no_animation,
+                contenders=contenders,
+                cache=args.cache,
+                title="Policies beside the baselines" if contenders else "Baselines",
+            )
+        except NonFiniteResultError as error:
+            print(f"error: {error}; {out} left as it was", file=sys.stderr)
+            return 1
     print((out / "results.md").read_text())
     for row in evaluation.nonfinite:
         print(f"error: {row['policy']}, seed {row['seed']}: {row['failure']}", file=sys.stderr)

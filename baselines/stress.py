@@ -23,11 +23,14 @@ import math
 import os
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import as_completed
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+from tqdm import tqdm
+
+from baselines.workers import worker_pool
 
 __all__ = ["stress_episode", "main"]
 
@@ -108,10 +111,6 @@ def stress_episode(scenario: str, seed: int, max_cycles: int | None = None) -> d
     return row
 
 
-def _run(args: tuple) -> dict[str, Any]:
-    return stress_episode(*args)
-
-
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m baselines.stress", description=__doc__.split("\n")[0])
     parser.add_argument("--scenarios", default="still_water,default,gauss_markov,zuo2016")
@@ -123,18 +122,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1))
     parser.add_argument("--out", type=Path, default=Path("outputs/stress"))
     args = parser.parse_args(argv)
-    from tqdm import tqdm
-
-    from baselines.episodes import single_blas_thread
-
     scenarios = [s.strip() for s in args.scenarios.split(",") if s.strip()]
     jobs = [
         (s, seed, args.max_cycles) for s in scenarios for seed in range(args.first_seed, args.first_seed + args.seeds)
     ]
     rows = []
     started = time.perf_counter()
-    with ProcessPoolExecutor(max_workers=args.workers, initializer=single_blas_thread) as pool:
-        futures = [pool.submit(_run, job) for job in jobs]
+    with worker_pool(args.workers) as pool:
+        futures = [pool.submit(stress_episode, *job) for job in jobs]
         for future in tqdm(as_completed(futures), total=len(futures), desc="stress", unit="ep"):
             rows.append(future.result())
     rows.sort(key=lambda r: (scenarios.index(r["scenario"]), r["seed"]))

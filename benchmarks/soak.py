@@ -31,7 +31,7 @@ from typing import Any
 
 import numpy as np
 
-from baselines.evaluate import finite_float, nonnegative_int, positive_int
+from baselines.arguments import finite_float, nonnegative_int, positive_int
 
 __all__ = ["SoakRow", "count_nonfinite", "soak_single", "soak_batched", "main"]
 

@@ -24,7 +24,8 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from baselines import evaluate, figures
-from baselines.evaluate import json_object, nonnegative_int, positive_int
+from baselines.arguments import json_object, missing_modules, nonnegative_int, positive_int
+from baselines.outputs import staged_folder
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -82,7 +83,7 @@ def test_the_evaluation_refuses_bad_arguments_by_name(tmp_path, capsys, argv, na
 
 def test_the_gif_without_imageio_is_refused_up_front(tmp_path, capsys, monkeypatch) -> None:
     monkeypatch.setitem(sys.modules, "imageio", None)  # what a plain install (no eval extra) sees
-    assert evaluate.missing_modules(animation=True) == ["imageio"] and evaluate.missing_modules(animation=False) == []
+    assert missing_modules(animation=True) == ["imageio"] and missing_modules(animation=False) == []
     _refused(evaluate.main, ["--quick", "--out", str(tmp_path / "out")], capsys, "imageio", "--no-animation", "[eval]")
     assert not list(tmp_path.iterdir())
 
@@ -306,13 +307,13 @@ def test_a_swap_cut_short_by_a_kill_is_undone(tmp_path) -> None:
     (old / "results.md").write_text("previous")
     (old / "results.csv").write_text("policy\n")
     (tmp_path / f".out.tmp-{dead.pid}").mkdir()  # the killed run's half-written outputs
-    with evaluate.staged_folder(out) as folder:
+    with staged_folder(out) as folder:
         assert (out / "results.md").read_text() == "previous"  # put back before anything else
         (folder / "results.md").write_text("new")
         (folder / "results.csv").write_text("policy\n")
     assert (out / "results.md").read_text() == "new"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]
-    with pytest.raises(ZeroDivisionError), evaluate.staged_folder(out) as folder:
+    with pytest.raises(ZeroDivisionError), staged_folder(out) as folder:
         (folder / "results.md").write_text("never seen")
         1 / 0  # noqa: B018
     assert (out / "results.md").read_text() == "new" and sorted(p.name for p in tmp_path.iterdir()) == ["out"]

@@ -16,6 +16,7 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.utils import obs_as_tensor
 
+from baselines.arguments import parse_key_values
 from flowcov_env import parallel_env
 from training import compare, train
 from training.envs import make_vec_env, resolve_scenario, scenario_to_data
@@ -154,7 +155,7 @@ class _Kill(BaseCallback):
 
 def test_a_resumed_run_is_the_run_it_would_have_been(tmp_path: Path) -> None:
     straight = _train(tmp_path / "straight", timesteps=6 * ROLLOUT)
-    env_kwargs = train.parse_key_values(TINY_ENV)
+    env_kwargs = parse_key_values(TINY_ENV)
     with pytest.raises(KeyboardInterrupt):
         train.train(
             "ppo",
@@ -162,7 +163,7 @@ def test_a_resumed_run_is_the_run_it_would_have_been(tmp_path: Path) -> None:
             seed=3,
             timesteps=6 * ROLLOUT,
             env_kwargs=env_kwargs,
-            hyperparams=train.parse_key_values(TINY_PARAMS),
+            hyperparams=parse_key_values(TINY_PARAMS),
             log_folder=tmp_path / "killed",
             progress_bar=False,
             callbacks=[_Kill(3 * ROLLOUT)],
@@ -282,7 +283,7 @@ def test_configuration_is_plain_data_and_safe() -> None:
     assert data["current"]["kind"] == "rotary_tidal"
     rebuilt = resolve_scenario("default", {k: v for k, v in data.items() if k != "name"})
     assert rebuilt == config
-    assert train.parse_key_values(["a=1", "b={c: [1, 2]}", "d=velocity"]) == {
+    assert parse_key_values(["a=1", "b={c: [1, 2]}", "d=velocity"]) == {
         "a": 1,
         "b": {"c": [1, 2]},
         "d": "velocity",

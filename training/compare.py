@@ -23,7 +23,7 @@ Writes into ``--out`` (default ``<log folder of the first run>/compare/<scenario
 * ``compare.yml``: the arguments and the overrides used.
 
 Everything is written into a staging folder beside ``--out`` that replaces it as a whole at the end
-(:func:`baselines.evaluate.staged_folder`): a killed or failed comparison leaves the previous one.
+(:func:`baselines.outputs.staged_folder`): a killed or failed comparison leaves the previous one.
 
 This is one user of the framework-agnostic scoring (:func:`baselines.evaluate.score_policies`'s machinery):
 every episode is run by the baselines' own runner and scored against the same H_CVT(t) references, so the
@@ -43,8 +43,14 @@ from typing import Any
 import numpy as np
 import yaml
 
-from baselines.evaluate import EVAL_EXTRA_HINT, missing_modules, nonnegative_int, positive_int
-from training.train import key_value, parse_key_values
+from baselines.arguments import (
+    EVAL_EXTRA_HINT,
+    key_value,
+    missing_modules,
+    nonnegative_int,
+    parse_key_values,
+    positive_int,
+)
 
 __all__ = ["load_policy", "plot_cost_ratio", "plot_learning_curves", "write_gif", "main"]
 
@@ -281,8 +287,8 @@ def main(argv: Sequence[str] | None = None) -> Path:
         parser.error(f"--baselines: unknown {unknown}, named twice {repeated}; known: {list(POLICY_FACTORIES)}")
     missing = missing_modules(animation=bool(args.gif and runs))
     if missing:
-        hint = " or pass --no-gif" if missing == ["imageio"] else ""
-        parser.error(f"the comparison needs {' and '.join(missing)}, from the eval extra: {EVAL_EXTRA_HINT}{hint}")
+        hint = f"from the eval extra: {EVAL_EXTRA_HINT} or pass --no-gif"
+        parser.error(f"the comparison needs {' and '.join(missing)}, {hint}")
     try:
         env_kwargs = parse_key_values(args.env_kwargs)
     except ValueError as error:

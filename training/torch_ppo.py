@@ -39,7 +39,7 @@ import torch
 import yaml
 from torch import nn
 
-from baselines.evaluate import finite_float, nonnegative_int, positive_int
+from baselines.arguments import finite_float, key_value, nonnegative_int, parse_key_values, positive_int
 from flowcov_env import BatchedFlowCoverageEnv, parallel_env
 
 __all__ = ["Arguments", "ActorCritic", "TorchPolicy", "train", "main"]
@@ -320,17 +320,6 @@ class TorchPolicy:
         return {agent: mean[i] for i, agent in enumerate(agents)}
 
 
-def _key_value(text: str) -> tuple[str, Any]:
-    """Argparse type: ``KEY=VALUE`` → (key, ``yaml.safe_load(VALUE)``) (this module keeps clear of SB3's train.py)."""
-    key, sep, value = text.partition("=")
-    if not sep or not key.strip():
-        raise argparse.ArgumentTypeError(f"expected KEY=VALUE, got {text!r}")
-    try:
-        return key.strip(), yaml.safe_load(value)
-    except yaml.YAMLError as error:
-        raise argparse.ArgumentTypeError(f"{key.strip()}: the value {value!r} is not YAML ({error})") from None
-
-
 def main(argv: Sequence[str] | None = None) -> Path:
     defaults = Arguments()
     parser = argparse.ArgumentParser(prog="python -m training.torch_ppo", description=__doc__.split("\n\n")[0])
@@ -349,14 +338,14 @@ def main(argv: Sequence[str] | None = None) -> Path:
     parser.add_argument(
         "--env-kwargs",
         nargs="*",
-        type=_key_value,
+        type=key_value,
         default=[],
         metavar="KEY=VALUE",
         help="ScenarioConfig overrides on top of the waypoint recipe's (values by yaml.safe_load)",
     )
     namespace = parser.parse_args(argv)
     values = {k: v for k, v in vars(namespace).items() if k != "env_kwargs"}
-    args = Arguments(**values, env_kwargs={**defaults.env_kwargs, **dict(namespace.env_kwargs)})
+    args = Arguments(**values, env_kwargs={**defaults.env_kwargs, **parse_key_values(namespace.env_kwargs)})
     if args.num_minibatches > args.num_envs * args.num_steps:
         parser.error(
             f"--num-minibatches {args.num_minibatches} is more than the rollout's env steps "

@@ -74,7 +74,7 @@ from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper, VecMonitor, VecNormalize, sync_envs_normalization
 
-from baselines.evaluate import nonnegative_int, positive_int
+from baselines.arguments import key_value, nonnegative_int, parse_key_values, positive_int
 from training.envs import make_vec_env, resolve_scenario, scenario_to_data
 
 __all__ = [
@@ -85,7 +85,6 @@ __all__ = [
     "load_hyperparams",
     "validate_hyperparams",
     "resolve_policy_kwargs",
-    "parse_key_values",
     "key_value",
     "next_run_dir",
     "checkpoints",
@@ -202,29 +201,6 @@ def algo_kwargs(hyperparams: dict[str, Any]) -> dict[str, Any]:
     if isinstance(kwargs.get("train_freq"), list):  # YAML has no tuples: SAC's (frequency, unit)
         kwargs["train_freq"] = tuple(kwargs["train_freq"])
     return kwargs
-
-
-def parse_key_values(items: Sequence[str] | None) -> dict[str, Any]:
-    """``["a=1", "b={c: 2}"]`` → ``{"a": 1, "b": {"c": 2}}``; each value parsed by ``yaml.safe_load``."""
-    out: dict[str, Any] = {}
-    for item in items or ():
-        key, sep, value = item.partition("=")
-        if not sep or not key.strip():
-            raise ValueError(f"expected key=value, got {item!r}")
-        try:
-            out[key.strip()] = yaml.safe_load(value)
-        except yaml.YAMLError as error:
-            raise ValueError(f"{key.strip()}: the value {value!r} is not YAML ({error})") from None
-    return out
-
-
-def key_value(text: str) -> str:
-    """Argparse type: ``KEY=VALUE`` whose value ``yaml.safe_load`` reads (returned as given)."""
-    try:
-        parse_key_values([text])
-    except ValueError as error:
-        raise argparse.ArgumentTypeError(str(error)) from None
-    return text
 
 
 def _nonfinite(value: Any, path: str) -> list[str]:
