@@ -3,7 +3,8 @@
 One network shared by all vessels (parameter sharing) is trained by treating every vessel of every copy
 as one row: ``num_envs = n_copies × n_agents`` and ``row = copy_index × n_agents + agent_index`` (agents
 in ``possible_agents`` order); observations are float32 ``(num_envs, obs_dim)``, actions
-``(num_envs, 2)`` in the env's own action interface. ``seed(s)`` seeds copy k with ``s + k`` at the next
+``(num_envs, 2)`` in the env's own action interface; rewards float32 (the batched env's
+``reward_dtype=np.float32``). ``seed(s)`` seeds copy k with ``s + k`` at the next
 :meth:`reset` (then cleared; later resets continue each copy's generator), so copy k replays the single
 env's ``reset(seed=s + k)``.
 
@@ -50,7 +51,9 @@ class FlowCoverageVecEnv(VecEnv):
         parallel: bool | None = None,
         **overrides: Any,
     ) -> None:
-        self.env = BatchedFlowCoverageEnv(n_copies, scenario=scenario, parallel=parallel, **overrides)
+        self.env = BatchedFlowCoverageEnv(
+            n_copies, scenario=scenario, parallel=parallel, reward_dtype=np.float32, **overrides
+        )
         self.n_copies, self.n_agents = self.env.num_envs, self.env.n_agents
         self.possible_agents = list(self.env.possible_agents)
         self.full_infos = full_infos
@@ -88,7 +91,7 @@ class FlowCoverageVecEnv(VecEnv):
         obs, rewards, terminated, truncated, infos = self.env.step(actions.reshape(self.n_copies, self.n_agents, 2))
         done = terminated | truncated
         row_infos = self._row_infos(infos, infos["done"], truncated & ~terminated, infos["final_observation"])
-        return (obs.reshape(self.num_envs, -1), rewards.reshape(-1).astype(np.float32), done.reshape(-1), row_infos)
+        return obs.reshape(self.num_envs, -1), rewards.reshape(-1), done.reshape(-1), row_infos
 
     def _row_infos(
         self, infos: dict[str, Any], done: np.ndarray, time_limit: np.ndarray | None, final: np.ndarray | None

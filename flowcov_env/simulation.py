@@ -9,9 +9,13 @@ and the rewards follow (:mod:`flowcov_env.core`). A numerical blow-up either rai
 :class:`SimulationError` with the state untouched, or freezes the copies that failed at their last
 good state and reports them, by ``on_numerical_failure``.
 
+:meth:`Simulation.reset` starts every copy's episode, :meth:`Simulation.restart` some of them (the batched
+env's automatic and partial resets), :meth:`Simulation.reseed` re-seeds some copies' generators.
+
 :class:`flowcov_env.env.FlowCoverageEnv` is a B = 1 view of a simulation (dicts of agents) and
-:class:`flowcov_env.batched.BatchedFlowCoverageEnv` a B-copy one (arrays, automatic resets); neither
-keeps any state of its own beyond what its API adds (tracks, the render window).
+:class:`flowcov_env.batched.BatchedFlowCoverageEnv` a B-copy one (arrays, automatic or partial resets);
+neither keeps any state of its own beyond what its API adds (tracks, the render window, which copies
+have ended).
 """
 
 from __future__ import annotations
@@ -191,10 +195,7 @@ class Simulation:
         """
         if len(seeds) != self.num_copies:
             raise ValueError(f"seeds must give one seed (or None) per copy, {self.num_copies}, got {len(seeds)}")
-        seeds = [validate_seed(seed, f"seeds[{b}]") for b, seed in enumerate(seeds)]
-        for b, seed in enumerate(seeds):
-            if seed is not None:
-                self.rngs[b] = np.random.default_rng(seed)
+        self.reseed(np.arange(self.num_copies), seeds)
         self.model.prefetch()
         copies = np.arange(self.num_copies)
         self._draw(copies)
@@ -204,9 +205,21 @@ class Simulation:
         self.stats = stats
         self.previous_cost = stats.total_cost.copy()
 
+    def reseed(self, copies: NDArray[np.int64], seeds: Sequence[int | None]) -> None:
+        """Re-seed the generator of copy ``copies[j]`` with ``seeds[j]`` (an int ≥ 0; None leaves it as it is),
+        without touching the state: the copy's next episode start draws from the new generator.
+        """
+        if len(seeds) != len(copies):
+            raise ValueError(f"seeds must give one seed (or None) per copy, {len(copies)}, got {len(seeds)}")
+        checked = [validate_seed(seed, f"seed of copy {int(b)}") for b, seed in zip(copies, seeds, strict=True)]
+        for b, seed in zip(copies, checked, strict=True):  # all validated first: a bad seed changes nothing
+            if seed is not None:
+                self.rngs[int(b)] = np.random.default_rng(seed)
+
     def restart(self, copies: NDArray[np.int64]) -> CellStatistics:
-        """Start a new episode in ``copies`` (their generators continue); returns their partition. The
-        statistics of the other copies are kept; the step's own are replaced by copy, not in place.
+        """Start a new episode in ``copies`` (their generators continue: :meth:`reseed` them first to seed the
+        episode); returns their partition. The statistics of the other copies are kept; the step's own are
+        replaced by copy, not in place, so arrays handed out before (observations, infos) are not changed.
         """
         self._draw(copies)
         stats = core.partition(
