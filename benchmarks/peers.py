@@ -62,6 +62,7 @@ __all__ = [
     "BenchResult",
     "bench_mpe2_simple_spread",
     "bench_vmas_simple_spread",
+    "bench_coverage_control",
     "format_markdown_table",
     "measure_parallel_env",
     "run_in_subprocess",
@@ -541,6 +542,105 @@ def _bench_vmas(
         reset_ms=reset_ms,
         peak_rss_mb=peak,
         note=note,
+    )
+
+
+def _import_coverage_control_core() -> tuple[Any, str | None]:
+    """CoverageControl's compiled core, ``coverage_control._core``: ``(module, None)`` or ``(None, reason)``.
+
+    The package's ``__init__`` imports its neural-network utilities (torch_geometric, torchvision), which need
+    a CUDA build of torchvision matched to torch; the simulator itself is the C++ extension, so it is loaded
+    without running the ``__init__``.
+    """
+    import importlib.util
+    import types
+
+    if "coverage_control" not in sys.modules:
+        spec = importlib.util.find_spec("coverage_control")
+        if spec is None or spec.origin is None:
+            return None, "coverage-control unavailable; install it with `pip install coverage-control`"
+        package = types.ModuleType("coverage_control")
+        package.__path__ = [os.path.dirname(spec.origin)]  # type: ignore[attr-defined]
+        sys.modules["coverage_control"] = package
+    try:
+        return importlib.import_module("coverage_control._core"), None
+    except Exception as exc:  # noqa: BLE001 - a broken install (missing shared lib, ...)
+        return None, f"coverage-control unavailable: cannot import its core ({type(exc).__name__}: {exc})"
+
+
+def bench_coverage_control(
+    n_agents: int = 8,
+    world_size: int = 256,
+    gaussians: int = 9,
+    seconds: float = 3.0,
+    seed: int = 0,
+    *,
+    warmup_s: float = 0.5,
+    update_maps: bool = False,
+    objective: bool = True,
+) -> BenchResult | None:
+    """CoverageControl (Agarwal et al.): one ``CoverageSystem`` of ``n_agents`` robots on a ``world_size``²
+    map at resolution 1 with ``gaussians`` Gaussian features; a step is ``StepActions`` (random velocities
+    within the robots' speed limit) plus ``GetObjectiveValue`` (the Voronoi partition and the locational
+    cost of the robots' positions), the work one flowcov_env step does; ``objective=False`` computes the
+    Voronoi cells only (``ComputeVoronoiCells``, about a third of the objective's time: the strictest peer).
+    ``update_maps=False`` switches off the robots' local map and sensor-view updates. Returns None (see
+    ``skipped_reason("coverage_control")``) when it cannot be imported.
+    """
+    core, _reason = _import_coverage_control_core()
+    if core is None:
+        return None
+    import numpy as np
+
+    probe = RssProbe()
+    params = core.Parameters()
+    params.pWorldMapSize = world_size
+    params.pNumRobots = n_agents
+    params.pNumGaussianFeatures = gaussians
+    params.pUpdateRobotMap = update_maps
+    params.pUpdateSensorView = update_maps
+    params.pRobotMapSize = min(params.pRobotMapSize, world_size)
+    params.pEpisodeSteps = 10**9
+    t0 = time.perf_counter()
+    env = core.CoverageSystem(params, gaussians, n_agents, seed)
+    reset_ms = 1000.0 * (time.perf_counter() - t0)
+    rng = np.random.default_rng(seed)
+    speed = params.pMaxRobotSpeed
+    pool = []
+    for _ in range(16):
+        actions = core.PointVector()
+        for vx, vy in rng.uniform(-speed / 2**0.5, speed / 2**0.5, (n_agents, 2)):
+            actions.append(core.Point2(float(vx), float(vy)))
+        pool.append(actions)
+    clock = time.perf_counter
+    partition = env.GetObjectiveValue if objective else env.ComputeVoronoiCells
+
+    def run(until: float) -> int:
+        k = 0
+        while clock() < until:
+            env.StepActions(pool[k % len(pool)])
+            partition()
+            k += 1
+        return k
+
+    run(clock() + warmup_s)
+    cpu = CpuProbe()
+    start = clock()
+    steps = run(start + seconds)
+    elapsed = clock() - start
+    rate = steps / elapsed
+    return BenchResult(
+        name=f"CoverageControl (N={n_agents}, {world_size}², StepActions + {'objective' if objective else 'Voronoi'})",
+        env_steps_per_s=rate,
+        agent_steps_per_s=rate * n_agents,
+        n_agents=n_agents,
+        batch=1,
+        reset_ms=reset_ms,
+        peak_rss_mb=probe.increase_mb(),
+        note=(
+            f"coverage-control {_dist_version('coverage-control')}, {gaussians} Gaussians, "
+            f"map updates {'on' if update_maps else 'off'}; {steps} steps in {elapsed:.2f} s; {cpu.note()}"
+        ),
     )
 
 

@@ -115,6 +115,31 @@ def test_euclidean_partition_matches_the_reference():
     _assert_stats_close(fast, reference)
 
 
+@pytest.mark.parametrize("parallel", [False, True])
+def test_euclidean_tile_kernel_matches_the_reference(parallel):
+    """The tile-bound Euclidean kernel (grids with many points per vessel) against the numpy reference: the same
+    labels (ties to the lowest index: coincident vessels, a vessel on a grid point, a tight cluster, vessels
+    outside Q), costs and moments to rounding.
+    """
+    region = (0.0, 60.0, 0.0, 40.0)
+    grid = Grid(region, 96, 64)
+    rng = np.random.default_rng(12)
+    positions = _positions(rng, region, 4, 8)
+    density = rng.uniform(0.0, 1.0, size=(4, grid.n_cells))
+    metric = MetricConfig("euclidean")
+    engine = FastPartition(grid, 8, metric, ZeroCurrent())
+    assert engine.euclidean_tiles
+    fast = engine(positions, density, np.zeros((4, 0)), 0.0, parallel=parallel)
+    reference = cell_statistics(
+        travel_cost(positions, grid.points, metric, ZeroCurrent(), np.zeros((4, 0)), 0.0),
+        density,
+        grid.points,
+        grid.cell_area,
+        positions,
+    )
+    _assert_stats_close(fast, reference)
+
+
 def test_per_copy_clocks_and_a_stochastic_current():
     current = GaussMarkovCurrent(mean_speed=0.3, speed_noise=0.05, direction_noise=0.2)
     grid = Grid((0.0, 60.0, 0.0, 60.0), 24, 24)

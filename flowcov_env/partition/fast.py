@@ -42,6 +42,10 @@ __all__ = [
 #: Largest deviation (in units of the metric speed U) of a mean-current panel from the exact D(τ)/τ.
 PANEL_TOLERANCE = 1e-10
 
+#: Grid points per vessel from which the Euclidean partition uses tile bounds rather than a brute-force pass
+#: (measured: tiles lose at 32² with 8 vessels, win at 64² and above; docs/benchmarks.md).
+EUCLIDEAN_TILE_POINTS_PER_VESSEL = 512
+
 _NC = kernels.PANEL_COEFFS
 # samples of one panel: cos(πm / 2NC), m = 0..2NC; odd m are the Chebyshev nodes (fit), even m the checks
 _ANGLES = np.pi * np.arange(2 * _NC + 1) / (2 * _NC)
@@ -190,7 +194,8 @@ class FastPartition:
         diagonal = math.hypot(box.tile_x.max() - box.tile_x.min(), box.tile_y.max() - box.tile_y.min())
         self.n_panels = max(2, math.ceil(1.5 * diagonal / slowest / self.delta))
         self._cache = cache if cache is not None else TimeCache()  # the panels by time (shared with the StepModel)
-        # the Euclidean metric skips the tiles: a brute-force pass over the grid costs less at these sizes
+        # Euclidean: tile bounds pay where a vessel's cell holds many points, a brute-force pass elsewhere
+        self.euclidean_tiles = grid.n_cells >= EUCLIDEAN_TILE_POINTS_PER_VESSEL * max(n_vessels, 1)
         self._grid_x = np.ascontiguousarray(grid.points[:, 0])
         self._grid_y = np.ascontiguousarray(grid.points[:, 1])
 
@@ -352,7 +357,25 @@ class FastPartition:
         cell_costs = np.empty((batch, n))
         unreachable = np.empty(batch)
         status = np.empty(batch, dtype=np.int64)
-        if not self.warped:
+        if not self.warped and self.euclidean_tiles:
+            run = kernels.euclidean_tiles_parallel if parallel and batch > 1 else kernels.euclidean_tiles_serial
+            run(
+                positions,
+                layout.tile_x,
+                layout.tile_y,
+                layout.tile_start,
+                layout.tile_box,
+                layout.tile_point,
+                density,
+                grid.cell_area,
+                labels,
+                masses,
+                centroids,
+                cell_costs,
+                unreachable,
+                status,
+            )
+        elif not self.warped:
             run = kernels.euclidean_parallel if parallel and batch > 1 else kernels.euclidean_serial
             run(
                 positions,
@@ -367,6 +390,7 @@ class FastPartition:
                 unreachable,
                 status,
             )
+        if not self.warped:
             return CellStatistics(
                 labels=labels, masses=masses, centroids=centroids, cell_costs=cell_costs, unreachable_mass=unreachable
             ), status
