@@ -411,6 +411,11 @@ class FlowCoverageEnv(ParallelEnv):
         self._episode("tracks")
         return np.asarray(self._tracks)
 
+    def recent_tracks(self, steps: int) -> FloatArray:
+        """Positions at the last ``steps`` + 1 steps at most, (≤ steps + 1, n, 2) m (what a frame draws)."""
+        self._episode("recent_tracks")
+        return np.asarray(self._tracks[-(steps + 1) :])
+
     @property
     def control_effort(self) -> FloatArray:
         """∫ (τ_u/τ_u,max)² + (τ_r/τ_r,max)² dt per vessel so far, s."""

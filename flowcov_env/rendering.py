@@ -1,8 +1,9 @@
 """Drawing the coverage state with matplotlib: partition, density, vessels, tracks, current, Voronoi edges.
 
 :func:`draw_coverage` draws onto any axes (the evaluation's figures reuse it); :class:`CoverageRenderer`
-holds one figure per environment for ``rgb_array`` and ``human`` rendering. Warped cell edges are solid,
-the standard (Euclidean) Voronoi edges of the same positions dashed, as in the paper's Fig. 2 and Fig. 6.
+holds one figure per environment for ``rgb_array`` and ``human`` rendering, made once and updated in place
+each frame. Warped cell edges are solid, the standard (Euclidean) Voronoi edges of the same positions dashed,
+as in the paper's Fig. 2 and Fig. 6.
 """
 
 from __future__ import annotations
@@ -11,6 +12,7 @@ from typing import TYPE_CHECKING, Any
 
 import matplotlib
 import numpy as np
+from matplotlib.artist import Artist
 from numpy.typing import NDArray
 
 from flowcov_env.partition import Grid, assign_cells
@@ -22,7 +24,15 @@ if TYPE_CHECKING:
 
 FloatArray = NDArray[np.float64]
 
-__all__ = ["draw_coverage", "CoverageRenderer", "euclidean_labels"]
+__all__ = [
+    "draw_coverage",
+    "CoverageRenderer",
+    "euclidean_labels",
+    "vessel_colours",
+    "cell_colours",
+    "label_edges",
+    "voronoi_ridges",
+]
 
 
 def euclidean_labels(grid: Grid, positions: FloatArray) -> NDArray[np.int64]:
@@ -116,8 +126,229 @@ def draw_coverage(
     ax.set_ylabel("y (m)")
 
 
+def vessel_colours(n: int) -> FloatArray:
+    """RGB (n, 3) of each vessel: tab10's ten hues, then tab20's ten light ones, cycling."""
+    from matplotlib import colormaps
+
+    tab20 = np.asarray(colormaps["tab20"].colors)[:, :3]
+    order = np.concatenate([np.arange(0, 20, 2), np.arange(1, 20, 2)])
+    return tab20[order[np.arange(n) % 20]]
+
+
+def cell_colours(n: int) -> FloatArray:
+    """RGB (n, 3) tints of the cells: each vessel's colour taken halfway to white."""
+    return 0.5 + 0.5 * vessel_colours(n)
+
+
+def label_edges(grid: Grid, labels: NDArray[np.int64]) -> FloatArray:
+    """The cell edges (k, 2, 2) m by marching squares on the grid points' owners: through the midpoints
+    between differently owned neighbours, a straight cut where a square of four points holds two owners,
+    spokes to its centre where it holds three or four (the contours of the paper's figures, one line per edge).
+    """
+    image = labels.reshape(grid.cells_y, grid.cells_x)
+    x_min, x_max, y_min, y_max = grid.region
+    hx, hy = (x_max - x_min) / grid.cells_x, (y_max - y_min) / grid.cells_y
+    a, b, c, d = image[:-1, :-1], image[:-1, 1:], image[1:, 1:], image[1:, :-1]
+    differ = np.stack([a != b, b != c, d != c, a != d], axis=-1)  # bottom, right, top, left sides
+    count = differ.sum(axis=-1)
+    side_x, side_y = np.array([1.0, 2.0, 1.0, 0.0]), np.array([0.0, 1.0, 2.0, 1.0])
+
+    def point(rows: NDArray[np.intp], cols: NDArray[np.intp], ox: FloatArray, oy: FloatArray) -> FloatArray:
+        return np.stack([x_min + (cols + 0.5 + 0.5 * ox) * hx, y_min + (rows + 0.5 + 0.5 * oy) * hy], axis=-1)
+
+    rows, cols = np.nonzero(count == 2)
+    sides = differ[rows, cols]
+    first, second = np.argmax(sides, axis=1), 3 - np.argmax(sides[:, ::-1], axis=1)
+    cuts = np.stack(
+        [point(rows, cols, side_x[first], side_y[first]), point(rows, cols, side_x[second], side_y[second])], axis=1
+    )
+    rows, cols, side = np.nonzero(differ & (count >= 3)[..., None])
+    centre = np.ones(len(rows))
+    spokes = np.stack([point(rows, cols, side_x[side], side_y[side]), point(rows, cols, centre, centre)], axis=1)
+    return np.concatenate([cuts, spokes]).reshape(-1, 2, 2)
+
+
+class _Upsampler:
+    """Bilinear weights of a ``factor``-times finer image of the grid, shared by every frame.
+
+    The fine labels are, per fine pixel, the owner whose corners of the surrounding square of grid points
+    weigh most (the argmax of the bilinearly interpolated one-hot owners, whose 0.5 level set runs within
+    a fine pixel or so of the cut :func:`label_edges` draws); the fine pixels next to each grid point keep
+    its owner.
+    """
+
+    def __init__(self, cells_y: int, cells_x: int, factor: int) -> None:
+        def axis(cells: int) -> tuple[NDArray[np.intp], FloatArray]:
+            u = (np.arange(cells * factor) + 0.5) / factor - 0.5
+            low = np.clip(np.floor(u).astype(np.intp), 0, cells - 2)
+            return low, np.clip(u - low, 0.0, 1.0)
+
+        self.rows, ty = axis(cells_y)
+        self.cols, tx = axis(cells_x)
+        wy, wx = np.stack([1.0 - ty, ty]), np.stack([1.0 - tx, tx])
+        # the corners of each fine pixel's square, (row, column) offsets 00, 01, 10, 11
+        self.weights = [np.outer(wy[r], wx[c]) for r in (0, 1) for c in (0, 1)]
+
+    def corners(self, image: NDArray[Any]) -> list[NDArray[Any]]:
+        return [image[np.ix_(self.rows + r, self.cols + c)] for r in (0, 1) for c in (0, 1)]
+
+    def interpolate(self, image: FloatArray) -> FloatArray:
+        corners = self.corners(image)
+        return sum((w * c for w, c in zip(self.weights[1:], corners[1:], strict=True)), self.weights[0] * corners[0])
+
+    def labels(self, image: NDArray[np.int64]) -> NDArray[np.int64]:
+        corners = self.corners(image)
+        fine = corners[0].copy()
+        mixed = (corners[1] != fine) | (corners[2] != fine) | (corners[3] != fine)
+        if mixed.any():
+            owners = [c[mixed] for c in corners]
+            weights = [w[mixed] for w in self.weights]
+            best, best_score = owners[0], np.full(len(owners[0]), -1.0)
+            for owner in owners:  # ties go to the first corner
+                score = sum(w * (other == owner) for w, other in zip(weights, owners, strict=True))
+                better = score > best_score
+                best, best_score = np.where(better, owner, best), np.where(better, score, best_score)
+            fine[mixed] = best
+        return fine
+
+
+class _RegionRaster(Artist):
+    """An RGBA raster (rows from y_min up) over the axes' data limits, resized to the axes' pixels by
+    nearest neighbour in numpy and blended unscaled: no resampling nor colour mapping by matplotlib.
+    """
+
+    def __init__(self, rgba: NDArray[np.uint8]) -> None:
+        super().__init__()
+        self._rgba = rgba
+        self._key: tuple[int, ...] | None = None
+        self._take: NDArray[np.intp] = np.zeros(0, np.intp)
+
+    def set_data(self, rgba: NDArray[np.uint8]) -> None:
+        self._rgba = np.ascontiguousarray(rgba, dtype=np.uint8)
+        self.stale = True
+
+    def draw(self, renderer: Any) -> None:
+        if not self.get_visible() or self.axes is None:
+            return
+        ax = self.axes
+        (x0, x1), (y0, y1) = ax.get_xlim(), ax.get_ylim()
+        (left, bottom), (right, top) = np.rint(ax.transData.transform([(x0, y0), (x1, y1)])).astype(int)
+        width, height = right - left, top - bottom
+        rows, cols = self._rgba.shape[:2]
+        if width <= 0 or height <= 0:
+            return
+        key = (width, height, rows, cols)
+        if key != self._key:
+            x = ((np.arange(width) + 0.5) * cols / width).astype(np.intp)
+            y = ((np.arange(height) + 0.5) * rows / height).astype(np.intp)  # Agg takes the bottom row first
+            self._take = (y[:, None] * cols + x[None, :]).ravel()
+            self._key = key
+        pixels = self._rgba.view(np.uint32).reshape(-1).take(self._take).view(np.uint8).reshape(height, width, 4)
+        gc = renderer.new_gc()
+        gc.set_clip_rectangle(ax.bbox)
+        renderer.draw_image(gc, left, bottom, pixels)
+        gc.restore()
+        self.stale = False
+
+
+def _clip(
+    vertices: list[FloatArray], tags: list[int], normal: FloatArray, offset: float, tag: int
+) -> tuple[list[FloatArray], list[int]]:
+    """Sutherland–Hodgman: the part of a convex polygon with normal·q ≤ offset; ``tags[m]`` names the
+    edge from vertex m to m + 1 (the new edge along the line gets ``tag``).
+    """
+    out: list[FloatArray] = []
+    out_tags: list[int] = []
+    m = len(vertices)
+    for j in range(m):
+        start, end = vertices[j], vertices[(j + 1) % m]
+        f_start = float(normal @ start) - offset
+        f_end = float(normal @ end) - offset
+        if f_start <= 0.0:
+            out.append(start)
+            out_tags.append(tags[j])
+            if f_end > 0.0:
+                out.append(start + (end - start) * (f_start / (f_start - f_end)))
+                out_tags.append(tag)
+        elif f_end <= 0.0:
+            out.append(start + (end - start) * (f_start / (f_start - f_end)))
+            out_tags.append(tags[j])
+    return out, out_tags
+
+
+def voronoi_ridges(region: tuple[float, float, float, float], positions: FloatArray) -> FloatArray:
+    """The standard Voronoi edges (k, 2, 2) m of ``positions`` (n, 2) within ``region``, exact: each cell is
+    the box clipped by the bisectors of its neighbours, nearest first (ties go to the lower index).
+    """
+    x_min, x_max, y_min, y_max = region
+    box = [
+        np.array(corner, dtype=np.float64)
+        for corner in ((x_min, y_min), (x_max, y_min), (x_max, y_max), (x_min, y_max))
+    ]
+    ridges: list[FloatArray] = []
+    for i, p in enumerate(positions):
+        vertices, tags = list(box), [-1] * 4
+        distances = np.hypot(*(positions - p).T)
+        for k in np.argsort(distances, kind="stable"):
+            if not vertices or 0.5 * distances[k] > max(float(np.hypot(*(v - p))) for v in vertices):
+                break
+            if k == i:
+                continue
+            if distances[k] == 0.0:
+                if k < i:
+                    vertices = []
+                continue
+            q = positions[k]
+            vertices, tags = _clip(vertices, tags, q - p, 0.5 * float(q @ q - p @ p), int(k))
+        for j, k in enumerate(tags):
+            if k > i:
+                segment = np.array([vertices[j], vertices[(j + 1) % len(vertices)]])
+                if np.any(segment[0] != segment[1]):
+                    ridges.append(segment)
+    return np.array(ridges).reshape(-1, 2, 2)
+
+
+#: Shading of the partition image: φ's range in this many levels, the highest covered to this opacity by
+#: the deepest blue of matplotlib's "Blues".
+_LEVELS = 128
+_SHADE_MAX = 0.6
+
+
+def _shaded_table(colours: FloatArray, deep: FloatArray, opacity: float, levels: int) -> NDArray[np.uint8]:
+    """RGBA (k, levels, 4) uint8: each of ``colours`` (k, 3) under ``deep`` at opacities 0 … ``opacity``."""
+    alpha = np.linspace(0.0, opacity, levels)[None, :, None]
+    table = np.full((len(colours), levels, 4), 255, np.uint8)
+    table[..., :3] = np.rint(255.0 * (colours[:, None, :] * (1.0 - alpha) + deep * alpha))
+    return table
+
+
+def _broken(segments: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """The x and y of ``segments`` (k, 2, 2) as one line broken by NaNs (one path, drawn far faster than k)."""
+    points = np.concatenate([segments, np.full((len(segments), 1, 2), np.nan)], axis=1).reshape(-1, 2)
+    return points[:, 0], points[:, 1]
+
+
 class CoverageRenderer:
-    """One matplotlib figure bound to an environment; ``draw()`` returns an RGB frame (uint8 H×W×3)."""
+    """One matplotlib figure bound to an environment; ``draw()`` returns an RGB frame (uint8 H×W×3).
+
+    The figure, its layout and its artists are made once and each frame sets their data. For arrays the
+    static parts (axes, ticks, labels) are drawn once; each frame restores them and draws the changing
+    artists over them with Agg. A window (``interactive``) is redrawn whole and paced at the env's
+    ``render_fps``. A frame shows the partition (each cell a tint of its vessel's colour, white where no
+    vessel reaches), φ as deep-blue shading, the warped cell edges (solid), the standard Voronoi edges of the
+    same positions (dashed), the current's direction (arrows), the last ``track_length`` positions (a circle
+    at the oldest), the vessels as arrowheads along their headings, the cell centroids (crosses), and the
+    time, H/H_ref and |w| above.
+
+    Attributes:
+        axes: the one axes.
+        factor: fine pixels per grid point along each axis of the partition image.
+        fine_labels: the last frame's owners of the fine pixels, (factor·cells_y, factor·cells_x), rows
+            from y_min up (−1: unreachable).
+        cell_table: the fixed colour table of the partition image, RGBA (n + 1, levels, 4) uint8: row 0 for
+            unreachable points (white), row i + 1 for cell i, from no shading to that of the highest φ.
+        colours: (n, 3) RGB of each vessel.
+    """
 
     def __init__(
         self,
@@ -127,6 +358,9 @@ class CoverageRenderer:
         dpi: int = 100,
         track_length: int = 60,
     ) -> None:
+        from matplotlib import colormaps
+        from matplotlib.collections import LineCollection, PolyCollection
+
         if not interactive:
             from matplotlib.backends.backend_agg import FigureCanvasAgg
             from matplotlib.figure import Figure
@@ -140,45 +374,150 @@ class CoverageRenderer:
         self._env = env
         self._interactive = interactive
         self._track_length = track_length
+        self._background: Any = None
+        grid = env.grid
+        n = len(env.possible_agents)
+        x_min, x_max, y_min, y_max = grid.region
+        span = max(x_max - x_min, y_max - y_min)
+        self.colours = vessel_colours(n)
+        self.factor = int(np.clip(-(-256 // max(grid.cells_x, grid.cells_y)), 1, 8))
+        self._upsampler = _Upsampler(grid.cells_y, grid.cells_x, self.factor)
+        deep = np.asarray(colormaps["Blues"](1.0))[:3]
+        self.cell_table = _shaded_table(np.vstack([np.ones((1, 3)), cell_colours(n)]), deep, _SHADE_MAX, _LEVELS)
+        self.fine_labels = np.full((grid.cells_y * self.factor, grid.cells_x * self.factor), -1, np.int64)
 
-    def draw(self) -> NDArray[np.uint8]:
+        ax = self.axes = self._figure.add_subplot(1, 1, 1)
+        self._raster = _RegionRaster(np.full((*self.fine_labels.shape, 4), 255, np.uint8))
+        self._raster.set_zorder(0)
+        ax.add_artist(self._raster)
+        (self._edges,) = ax.plot([], [], "-", color="k", lw=1.0, zorder=2)
+        (self._standard,) = ax.plot([], [], "--", color="k", lw=0.8, zorder=2)
+        xs = np.linspace(x_min, x_max, 7)[1:-1]
+        ys = np.linspace(y_min, y_max, 7)[1:-1]
+        gx, gy = np.meshgrid(xs, ys)
+        self._arrows = ax.quiver(
+            gx,
+            gy,
+            np.ones_like(gx),
+            np.zeros_like(gy),
+            angles="xy",
+            scale_units="xy",
+            scale=18.0 / span,
+            width=0.004,
+            color="white",
+            edgecolor=deep,
+            linewidth=0.6,
+            alpha=0.85,
+            zorder=3,
+        )
+        self._track_halo = LineCollection([], colors="white", linewidths=2.6, alpha=0.7, zorder=3.5)
+        self._tracks = LineCollection([], colors=self.colours, linewidths=1.2, zorder=3.6)
+        self._starts = ax.scatter(
+            np.zeros(n), np.zeros(n), s=16, facecolors="none", edgecolors=self.colours, linewidths=1.0, zorder=3.7
+        )
+        self._vessel_shape = np.array([[1.0, 0.0], [-0.6, 0.5], [-0.3, 0.0], [-0.6, -0.5]]) * 0.025 * span
+        self._vessels = PolyCollection([], facecolors=self.colours, edgecolors="k", linewidths=0.8, zorder=5)
+        for collection in (self._track_halo, self._tracks, self._vessels):
+            ax.add_collection(collection, autolim=False)
+        (self._centroids,) = ax.plot([], [], "x", color="k", ms=5, mew=1.2, zorder=6)
+        self._title = ax.set_title("t = 0.0 s   H/H_ref = 0.0000   |w| = 0.00 m/s", fontsize=9)
+        ax.set_xlim(x_min, x_max)
+        ax.set_ylim(y_min, y_max)
+        ax.set_autoscale_on(False)
+        ax.set_aspect("equal")
+        ax.set_xlabel("x (m)")
+        ax.set_ylabel("y (m)")
+        self._figure.tight_layout()
+        # drawn over the static background in the axes' order (by zorder), so a frame is what a full draw makes
+        changing = [
+            self._raster,
+            self._edges,
+            self._standard,
+            self._arrows,
+            self._track_halo,
+            self._tracks,
+            self._starts,
+            self._vessels,
+            self._centroids,
+            *ax.spines.values(),  # over the raster's border
+        ]
+        self._dynamic: list[Artist] = [*sorted(changing, key=lambda artist: artist.get_zorder()), self._title]
+        if not interactive:
+            for artist in self._dynamic:
+                artist.set_animated(True)
+
+    def _update(self) -> None:
+        """Set every changing artist's data from the env."""
         env = self._env
-        fig = self._figure
-        fig.clear()
-        ax = fig.add_subplot(1, 1, 1)
+        grid = env.grid
         eta, _ = env.vessel_states
+        positions = eta[:, :2]
         stats = env.partition_statistics()
         w = env.current(np.zeros((1, 2)))[0]
-        draw_coverage(
-            ax,
-            env.grid,
-            env.density_grid,
-            stats.labels,
-            eta[:, :2],
-            eta[:, 2],
-            env.tracks[-self._track_length :],
-            w,
-            stats.centroids,
+        labels = stats.labels
+        shape = (grid.cells_y, grid.cells_x)
+        self.fine_labels = self._upsampler.labels(labels.reshape(shape))
+        density = env.density_grid
+        low, high = float(density.min()), float(density.max())
+        level = self._upsampler.interpolate(density.reshape(shape)) - low
+        level *= (_LEVELS - 1) / (high - low) if high > low else 0.0
+        index = (self.fine_labels + 1) * _LEVELS + np.rint(level).astype(np.intp)
+        self._raster.set_data(
+            self.cell_table.view(np.uint32).reshape(-1).take(index).view(np.uint8).reshape(*index.shape, 4)
         )
-        ax.set_title(
+        self._edges.set_data(*_broken(label_edges(grid, labels)))
+        self._standard.set_data(*_broken(voronoi_ridges(grid.region, positions)))
+        speed = float(np.hypot(*w))
+        self._arrows.set_visible(speed > 0.0)
+        if speed > 0.0:
+            self._arrows.set_UVC(w[0] / speed, w[1] / speed)
+        tracks = env.recent_tracks(self._track_length - 1)
+        shown = len(tracks) > 1
+        for artist in (self._track_halo, self._tracks, self._starts):
+            artist.set_visible(shown)
+        if shown:
+            lines = list(np.swapaxes(tracks, 0, 1))
+            self._track_halo.set_segments(lines)
+            self._tracks.set_segments(lines)
+            self._starts.set_offsets(tracks[0])
+        c, s = np.cos(eta[:, 2]), np.sin(eta[:, 2])
+        rotation = np.stack([np.stack([c, s], -1), np.stack([-s, c], -1)], axis=1)
+        self._vessels.set_verts(np.einsum("vk,nkl->nvl", self._vessel_shape, rotation) + positions[:, None, :])
+        self._centroids.set_data(stats.centroids[:, 0], stats.centroids[:, 1])
+        self._title.set_text(
             f"t = {env.time:.1f} s   H/H_ref = {float(stats.total_cost) / env.cost_reference:.4f}   "
-            f"|w| = {np.hypot(*w):.2f} m/s",
-            fontsize=9,
+            f"|w| = {speed:.2f} m/s"
         )
-        fig.tight_layout()
-        fig.canvas.draw()
-        frame = np.asarray(fig.canvas.buffer_rgba())[..., :3].copy()
+
+    def draw(self) -> NDArray[np.uint8]:
+        self._update()
+        canvas = self._figure.canvas
+        if self._interactive:
+            canvas.draw()
+        else:
+            if self._background is None:
+                canvas.draw()
+                self._background = canvas.copy_from_bbox(self._figure.bbox)
+            canvas.restore_region(self._background)
+            renderer = canvas.get_renderer()
+            for artist in self._dynamic:
+                artist.draw(renderer)
+        frame = np.asarray(canvas.buffer_rgba())[..., :3].copy()
         if self._interactive:
             import matplotlib.pyplot as plt
 
-            plt.pause(1.0 / env.metadata["render_fps"])
+            if plt.fignum_exists(self._figure.number):
+                plt.show(block=False)
+                canvas.start_event_loop(1.0 / self._env.metadata["render_fps"])
         return frame
 
     def close(self) -> None:
+        """Close the window (``interactive``) and drop the frame cache."""
         if self._interactive:
             import matplotlib.pyplot as plt
 
             plt.close(self._figure)
+        self._background = None
 
 
 del matplotlib
