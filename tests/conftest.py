@@ -2,19 +2,22 @@
 
 from __future__ import annotations
 
-import numpy as np
 import pytest
 
 
 @pytest.fixture(scope="session", autouse=True)
-def compiled_kernels() -> None:
-    """One short episode of each metric in the single and the batched env touches every kernel the suite uses."""
-    from flowcov_env import BatchedFlowCoverageEnv, parallel_env
+def compiled_kernels(request: pytest.FixtureRequest) -> None:
+    """Every kernel family of ``python -m flowcov_env.compile`` (a two-step episode of each: the warped and
+    the Euclidean partitions, single, batched and ``parallel=True``) touches every kernel the suite uses.
+    """
+    import time
 
-    for scenario in ("default", "still_water"):
-        env = parallel_env(scenario=scenario, grid_cells=16, max_cycles=2)
-        env.reset(seed=0)
-        env.step({a: np.zeros(2) for a in env.agents})
-        batched = BatchedFlowCoverageEnv(2, scenario=scenario, grid_cells=16, max_cycles=2, parallel=True)
-        batched.reset(seed=0)
-        batched.step(np.zeros((2, 8, 2)))
+    from flowcov_env.compile import compile_kernels
+
+    started = time.perf_counter()
+    compiled = compile_kernels()
+    reporter = request.config.pluginmanager.get_plugin("terminalreporter")
+    if compiled and reporter is not None:
+        reporter.write_line(
+            f"flowcov_env: compiled {len(compiled)} kernels in {time.perf_counter() - started:.0f} s (cached now)"
+        )

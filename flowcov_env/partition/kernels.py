@@ -237,7 +237,7 @@ def _iterate(gx, gy, gt, m, w0x, w0y, speed_sq, iterations, lo, hi, panels, pane
     return flags
 
 
-@njit(fastmath={"contract"}, inline="always")
+@njit(fastmath={"contract"})  # called, not inlined: two call sites, inlined they doubled the compile
 def _final_times(gx, gy, gt, m, w0x, w0y, speed_sq, iterations, lo, hi, panels, panel_ok, b, n_panels, delta):
     """The reference's final times (:func:`flowcov_env.partition.metric.warped_travel_time`) at m offsets (gx, gy)
     into gt: the frozen-current time T₀, then the fixed-point iterations (:func:`_iterate`); returns status
@@ -363,7 +363,7 @@ def _iterations_needed(candidates, n_cand, lo, hi, slope_tail, n_panels, delta, 
     return needed
 
 
-@njit(fastmath={"contract"}, inline="always")
+@njit(fastmath={"contract"})  # called, not inlined: two call sites, inlined they doubled the compile
 def _refine(
     gx, gy, gt, m, speed, speed_sq, mean_bound, slope_tail, tolerance, floor, panels, panel_ok, b, n_panels, delta
 ):
@@ -815,7 +815,7 @@ def partition_serial(
 ):
     """:func:`_partition_one` for every copy, one after the other."""
     work = _work_arrays(positions.shape[1], tile_start, tile_x.shape[0], n_panels)
-    bins_of = -1
+    bins_of = np.int64(-1)  # not a literal: a literal -1 fed back would compile _partition_one twice
     for b in range(positions.shape[0]):
         bins_of = _partition_one(
             b,
@@ -886,7 +886,7 @@ def partition_parallel(
     chunks = min(batch, PARALLEL_CHUNKS)
     for chunk in prange(chunks):
         work = _work_arrays(positions.shape[1], tile_start, tile_x.shape[0], n_panels)
-        bins_of = -1
+        bins_of = np.int64(-1)  # not a literal: a literal -1 fed back would compile _partition_one twice
         for b in range(chunk * batch // chunks, (chunk + 1) * batch // chunks):
             bins_of = _partition_one(
                 b,
