@@ -335,8 +335,8 @@ class FastPartition:
         parallel: bool = False,
     ) -> CellStatistics:
         """Statistics of B copies: positions (B, n, 2) m, density (B, C), state (B, k), t scalar or (B,) s."""
-        if positions.dtype != np.float64:
-            positions = positions.astype(np.float64)
+        # one array layout (C) whatever the caller's view: numba compiles a kernel once per layout
+        positions = np.ascontiguousarray(positions, dtype=np.float64)
         t_arr = (
             t
             if isinstance(t, np.ndarray) and t.ndim == 1
