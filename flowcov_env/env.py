@@ -303,10 +303,17 @@ class FlowCoverageEnv(ParallelEnv):
         self.simulation.require_episode("state()")
         return self.simulation.state()[0]
 
-    def render(self) -> NDArray[np.uint8] | None:
+    def render(self, mode: str | None = None) -> NDArray[np.uint8] | None:
         """An RGB frame (``"rgb_array"``), a drawn window (``"human"``, returns None); with ``render_mode=None``
         a warning and None, as gymnasium's environments do.
+
+        ``mode`` is what wrappers of the older API pass (RLlib's ``ParallelPettingZooEnv.render()`` passes the
+        env's own ``render_mode``): None or the env's ``render_mode``; the mode is fixed at construction.
         """
+        if mode is not None and mode != self.render_mode:
+            raise ValueError(
+                f"render(mode={mode!r}): the render mode is fixed at construction (render_mode={self.render_mode!r})"
+            )
         if self.render_mode is None:
             logger.warn("render() called with render_mode=None; pass render_mode='rgb_array' or 'human'", stacklevel=2)
             return None

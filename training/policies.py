@@ -15,6 +15,7 @@ run must be evaluated in an env with the same interface: :attr:`SB3Policy.env_ov
 from __future__ import annotations
 
 import pickle
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -50,6 +51,11 @@ def _as_config_value(value: Any) -> Any:
     if isinstance(value, dict):
         return {k: _as_config_value(v) for k, v in value.items()}
     return value
+
+
+def interface_overrides(env_config: Mapping[str, Any]) -> dict[str, Any]:
+    """A training env's values of :data:`INTERFACE_KEYS`, as overrides of an evaluation scenario."""
+    return {key: _as_config_value(env_config[key]) for key in INTERFACE_KEYS if key in env_config}
 
 
 class SB3Policy:
@@ -124,7 +130,7 @@ class SB3Policy:
     @property
     def env_overrides(self) -> dict[str, Any]:
         """The training env's values of :data:`INTERFACE_KEYS` (to apply to an evaluation scenario)."""
-        return {key: _as_config_value(self.env_config[key]) for key in INTERFACE_KEYS if key in self.env_config}
+        return interface_overrides(self.env_config)
 
     def make_env(self, scenario: str = "default", **kwargs: Any):
         """``parallel_env(scenario, **kwargs)`` with this policy's :attr:`env_overrides` on top."""
