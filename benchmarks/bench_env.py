@@ -216,6 +216,12 @@ def bench_iteration_floor(
     return {"ms_per_call": 1e3 * per_call, "ns_per_point": 1e9 * per_call / (num_envs * points)}
 
 
+def _render(**kwargs: Any) -> dict[str, Any]:
+    from benchmarks.bench_render import bench_render
+
+    return bench_render(**kwargs)
+
+
 def _run(job: tuple[str, dict[str, Any]], in_process: bool, timeout: float) -> Any:
     """One measurement, in a spawned worker unless ``in_process``; None when a peer is not installed."""
     from benchmarks import peers
@@ -308,8 +314,14 @@ def main(argv: list[str] | None = None) -> int:
             overrides=frozen_metric,
             name=f"flowcov batched (B={batches[-1]}, default with frozen current, 32², {threads} threads)",
         )
-    mpe = vmas = None
+    # the Euclidean partition on a fine grid, beside CoverageControl's step at the same size
+    still_fine = measure("flowcov", "bench_single", scenario="still_water", grid_cells=256)
+    mpe = vmas = coverage = coverage_voronoi = None
     if not args.no_peers:
+        coverage = measure("peer", "bench_coverage_control", n_agents=8, world_size=256)
+        coverage_voronoi = measure("peer", "bench_coverage_control", n_agents=8, world_size=256, objective=False)
+        if coverage is None:
+            skipped["CoverageControl (N=8, 256²)"] = peers.skipped_reason("coverage_control") or "returned None"
         mpe = measure("peer", "bench_mpe2_simple_spread", n_agents=8)
         if mpe is None:
             skipped["MPE2 simple_spread_v4 (N=8)"] = peers.skipped_reason("mpe2") or "returned None"
@@ -378,6 +390,15 @@ def main(argv: list[str] | None = None) -> int:
             else peers.run_in_subprocess("benchmarks.bench_env:bench_iteration_floor", job, timeout=600)["result"]
         )
 
+    render = None
+    if not quick:
+        job = {"frames": 60, "warmup": 5, "seed": args.seed}
+        render = (
+            _render(**job)
+            if args.in_process
+            else peers.run_in_subprocess("benchmarks.bench_render:bench_render", job, timeout=600)["result"]
+        )
+
     # ------------------------------------------------------------------ report
     lines = [
         "| env | agents | batch | env-steps/s | agent-steps/s | × MPE2 (env-steps) | × VMAS (agent-steps) "
@@ -417,13 +438,25 @@ def main(argv: list[str] | None = None) -> int:
             f"fixed-point iterations at every point, one core, nothing else): {floor['ms_per_call']:.1f} ms per call, "
             f"{floor['ns_per_point']:.1f} ns per point"
         )
+    if render:
+        shape, fps, mean, most = render["shape"], render["fps"], render["ms_mean"], render["ms_max"]
+        print(
+            f"\nRendering (`render()` in rgb_array mode, default scenario, {shape[1]} × {shape[0]}): "
+            f"{fps:.1f} frames/s ({mean:.1f} ms a frame, {most:.1f} ms at most)"
+        )
     targets = []
     if mpe and single:
-        targets.append(f"single env / MPE2 = {single.env_steps_per_s / mpe.env_steps_per_s:.1f}× (target ≥ 5×)")
+        targets.append(f"single env / MPE2 = {single.env_steps_per_s / mpe.env_steps_per_s:.1f}× (target ≥ 10×)")
+    for peer in (coverage, coverage_voronoi):
+        if peer and still_fine:
+            targets.append(
+                f"single env, still_water, 8 vessels at 256² / {peer.name} = "
+                f"{still_fine.env_steps_per_s / peer.env_steps_per_s:.2f}× steps/s (target ≥ 3×)"
+            )
     if vmas and batched.get((1024, 32)):
         targets.append(
             f"batched 1,024 × 8 at 32² / VMAS = {batched[(1024, 32)].agent_steps_per_s / vmas.agent_steps_per_s:.2f}× "
-            f"agent-steps/s (target ≥ 2×)"
+            f"agent-steps/s (target ≥ 1× on 2 cores: see the threaded rows)"
         )
     if vmas and still:
         targets.append(
@@ -435,15 +468,15 @@ def main(argv: list[str] | None = None) -> int:
             f"batched {frozen.batch:,} × 8 at 32², default with frozen current / VMAS = "
             f"{frozen.agent_steps_per_s / vmas.agent_steps_per_s:.2f}× agent-steps/s"
         )
-    for label, r in (
-        ("default (warped)", threaded),
-        ("still_water (Euclidean)", still_threaded),
-        ("default with frozen current", frozen_threaded),
+    for label, r, target in (
+        ("default (warped)", threaded, " (target ≥ 1×)"),
+        ("still_water (Euclidean)", still_threaded, " (target ≥ 2×)"),
+        ("default with frozen current", frozen_threaded, ""),
     ):
         if vmas and r:
             targets.append(
                 f"batched {r.batch:,} × 8 at 32², {label}, {threads} threads / VMAS = "
-                f"{r.agent_steps_per_s / vmas.agent_steps_per_s:.2f}× agent-steps/s"
+                f"{r.agent_steps_per_s / vmas.agent_steps_per_s:.2f}× agent-steps/s{target}"
             )
     print()
     for line in targets:

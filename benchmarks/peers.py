@@ -355,6 +355,8 @@ def skipped_reason(name: str) -> str | None:
     the same import the bench function does, so a None here means the bench function will not
     return None.
     """
+    if name in ("coverage_control", "bench_coverage_control"):
+        return _import_coverage_control_core()[1]
     peer = _PEER_ALIASES.get(name, name)
     if peer not in _PEERS:
         raise KeyError(f"unknown peer {name!r}; expected one of {sorted(_PEERS)}")
@@ -581,7 +583,9 @@ def bench_coverage_control(
 ) -> BenchResult | None:
     """CoverageControl (Agarwal et al.): one ``CoverageSystem`` of ``n_agents`` robots on a ``world_size``²
     map at resolution 1 with ``gaussians`` Gaussian features; a step is ``StepActions`` (random velocities
-    within the robots' speed limit) plus ``GetObjectiveValue`` (the Voronoi partition and the locational
+    within a fifth of the robots' speed limit, each set followed by its opposite so that no robot ends at the
+    map's edge, where it would stop moving and the partition would not change) plus ``GetObjectiveValue`` (the
+    Voronoi partition and the locational
     cost of the robots' positions), the work one flowcov_env step does; ``objective=False`` computes the
     Voronoi cells only (``ComputeVoronoiCells``, about a third of the objective's time: the strictest peer).
     ``update_maps=False`` switches off the robots' local map and sensor-view updates. Returns None (see
@@ -602,16 +606,20 @@ def bench_coverage_control(
     params.pRobotMapSize = min(params.pRobotMapSize, world_size)
     params.pEpisodeSteps = 10**9
     t0 = time.perf_counter()
-    env = core.CoverageSystem(params, gaussians, n_agents, seed)
+    env = core.CoverageSystem(params, gaussians, n_agents)  # its features come from its own generator: no seed
+    if env.GetNumRobots() != n_agents:
+        raise RuntimeError(f"CoverageControl built {env.GetNumRobots()} robots, asked for {n_agents}")
     reset_ms = 1000.0 * (time.perf_counter() - t0)
     rng = np.random.default_rng(seed)
-    speed = params.pMaxRobotSpeed
+    speed = 0.2 * params.pMaxRobotSpeed
     pool = []
-    for _ in range(16):
-        actions = core.PointVector()
-        for vx, vy in rng.uniform(-speed / 2**0.5, speed / 2**0.5, (n_agents, 2)):
-            actions.append(core.Point2(float(vx), float(vy)))
-        pool.append(actions)
+    for _ in range(8):  # each velocity set, then its opposite: the robots wander about their start, never stuck
+        velocities = rng.uniform(-speed / 2**0.5, speed / 2**0.5, (n_agents, 2))
+        for signed in (velocities, -velocities):
+            actions = core.PointVector()
+            for vx, vy in signed:
+                actions.append(core.Point2(float(vx), float(vy)))
+            pool.append(actions)
     clock = time.perf_counter
     partition = env.GetObjectiveValue if objective else env.ComputeVoronoiCells
 
