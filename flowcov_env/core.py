@@ -18,7 +18,10 @@ reward and the observation exist once. Nothing here keeps state between calls ex
 :class:`StepModel`'s cache of the current's panels (a pure function of the time).
 
 The compiled kernels (numba) are used where they apply, and the numpy references otherwise
-(``StepModel(use_kernels=False)``, or ``FLOWCOV_NUMBA=0``). Every current is spatially uniform.
+(``StepModel(use_kernels=False)``, or ``FLOWCOV_NUMBA=0``). A spatially uniform current w(t) is tabulated at the
+RK4 stage times and handed to the compiled integrator; a spatial field w(q, t) (``current.is_uniform`` False) is
+evaluated at every vessel's own position at every RK4 stage (compiled for the analytic fields of
+:mod:`flowcov_env.currents`, by the numpy integrator for others), and the vessels observe it where they are.
 """
 
 from __future__ import annotations
@@ -41,7 +44,10 @@ from flowcov_env.observation import (
 )
 from flowcov_env.partition import CellStatistics, FastPartition, Grid, partition_statistics
 from flowcov_env.scenarios import ScenarioConfig
+from flowcov_env.validation import FieldValueError
 from flowcov_env.vessel import (
+    integrate_field_kernel,
+    integrate_field_parallel,
     integrate_uniform_kernel,
     integrate_uniform_parallel,
     rk4_substep,
@@ -103,6 +109,7 @@ class StepModel:
     speed_bound: float = field(init=False)
     speed_limit: float = field(init=False)
     fast_partition: FastPartition | None = field(init=False)
+    field_kernel: tuple[int, FloatArray] | None = field(init=False, repr=False, compare=False)
     cache: TimeCache = field(init=False, repr=False, compare=False)
     region_low: FloatArray = field(init=False, repr=False)
     region_high: FloatArray = field(init=False, repr=False)
@@ -131,10 +138,19 @@ class StepModel:
         set_(self, "speed_bound", float(config.current.max_speed(2.0 * config.episode_duration)))
         cache = TimeCache()  # values that are pure functions of the time (stateless currents), shared below
         set_(self, "cache", cache)
+        if config.metric.kind == "warped" and not config.current.is_uniform:
+            raise FieldValueError(
+                f"scenario {config.name!r}: metric.kind 'warped' (the flow-warped partition) needs a spatially "
+                f"uniform current, its drift D(T); {type(config.current).__name__} varies over Q: use metric kind "
+                "'reach' (the travel-time partition)",
+                "metric.kind",
+            )
         fast = None
         if use:
             fast = FastPartition(grid, config.n_vessels, config.metric, config.current, self.speed_bound, cache=cache)
         set_(self, "fast_partition", fast)
+        spatial = not config.current.is_uniform and use
+        set_(self, "field_kernel", config.current.kernel_spec() if spatial else None)
 
     @property
     def n_vessels(self) -> int:
@@ -149,7 +165,7 @@ class StepModel:
         if ("prefetched",) in self.cache or not self.use_kernels:
             return
         self.cache.put(("prefetched",), True)
-        if config.current.state_size != 0:
+        if config.current.state_size != 0 or not config.current.is_uniform:
             return
         times, t = [], 0.0
         for _ in range(min(config.max_cycles, PREFETCH_DECISIONS) + 1):  # the clock, added up as the envs add it
@@ -278,7 +294,7 @@ def integrate(
     else:
         setpoint = model.setpoint_scale * np.where(action[..., :1] < 0, [0.25, 1.0], 1.0) * action
         tau = setpoint
-    if model.use_kernels:
+    if model.use_kernels and config.current.is_uniform:
         eta_out, nu_out, tau_mean = np.empty_like(eta), np.empty_like(nu), np.empty(action.shape)
         sound = np.empty(action.shape[:-1], dtype=np.bool_)
         run = integrate_uniform_parallel if parallel and eta.shape[0] > 1 else integrate_uniform_kernel
@@ -300,7 +316,33 @@ def integrate(
             tau_mean,
             sound,
         )
-    else:
+    elif model.field_kernel is not None:  # an analytic spatial field, felt at each vessel at every stage
+        eta_out, nu_out, tau_mean = np.empty_like(eta), np.empty_like(nu), np.empty(action.shape)
+        sound = np.empty(action.shape[:-1], dtype=np.bool_)
+        run = integrate_field_parallel if parallel and eta.shape[0] > 1 else integrate_field_kernel
+        code, field_parameters = model.field_kernel
+        run(
+            eta,
+            nu,
+            coefficients,
+            tau,
+            setpoint,
+            velocity,
+            config.vessel.coefficients,
+            float(config.tracking_gain),
+            model.action_scale,
+            code,
+            field_parameters,
+            np.ascontiguousarray(t, dtype=np.float64),
+            config.physics_substeps,
+            h,
+            model.speed_limit,
+            eta_out,
+            nu_out,
+            tau_mean,
+            sound,
+        )
+    else:  # the numpy reference (any current: a spatial one is felt at each vessel at every stage)
         eta_out, nu_out, tau_mean = _integrate_numpy(
             model, eta, nu, coefficients, tau, setpoint, current_state, t, h, velocity
         )
@@ -539,7 +581,8 @@ def observe(
     phi = measured_density(model, positions, centres, weights, parallel)
     current = model.config.current
     if model.use_kernels:
-        w = current_now(model, current_state, t)
+        uniform = current.is_uniform  # a spatial current is observed where each vessel is
+        w = current_now(model, current_state, t) if uniform else current.velocity(current_state, positions, t)
         return build_observations_compiled(
             model.observation_layout, scales, eta, nu, w, phi, cycle, centroids, parallel
         )
@@ -548,15 +591,23 @@ def observe(
 
 
 def current_now(model: StepModel, current_state: FloatArray, t: FloatArray) -> FloatArray:
-    """w(t) of a uniform current for every copy, (B, 2) m/s (cached by time for a stateless current)."""
+    """The current "now" for every copy, (B, 2) m/s: w(t) of a uniform current, w at Q's centre of a spatial one
+    (cached by time for a stateless current).
+    """
     current = model.config.current
-    return _by_time(
-        model,
-        "w",
-        current_state,
-        t,
-        lambda state, times: np.asarray(current.uniform_velocity(state, times)).reshape(-1, 2),
-    )
+    if current.is_uniform:
+
+        def compute(state: FloatArray, times: FloatArray) -> FloatArray:
+            return np.asarray(current.uniform_velocity(state, times)).reshape(-1, 2)
+
+    else:
+        centre = 0.5 * (model.region_low + model.region_high)
+
+        def compute(state: FloatArray, times: FloatArray) -> FloatArray:
+            points = np.broadcast_to(centre, (times.shape[0], 1, 2))
+            return np.asarray(current.velocity(state, points, times))[:, 0, :]
+
+    return _by_time(model, "w", current_state, t, compute)
 
 
 def global_state(
@@ -573,6 +624,10 @@ def global_state(
     """Global state (B, size) float32 laid out by :class:`~flowcov_env.observation.StateLayout`: the vessels
     (normalised as in their observations), the density's kernel centres and relative weights, w(t) / U and
     the time fraction, each clipped to its bound.
+
+    For a spatial current, "w(t)" is w at Q's centre (:func:`current_now`): a function of the time alone (and of a
+    stochastic field's state), so it carries the field's phase (the gyre's swing, the tide) whatever the vessels
+    do; the current at each vessel is in its observation, and the field itself is fixed by the scenario.
     """
     batch = eta.shape[0]
     centre, half = np.asarray(scales.centre_m), np.asarray(scales.half_extent_m)
@@ -592,7 +647,12 @@ def global_state(
 
 
 def current_at_vessels(model: StepModel, current_state: FloatArray, positions: FloatArray, t: FloatArray) -> FloatArray:
-    """The current w at each vessel, (B, n, 2) m/s, for positions (B, n, 2) (through the time cache)."""
+    """The current w at each vessel, (B, n, 2) m/s, for positions (B, n, 2): w(t) broadcast (through the time
+    cache) for a uniform current, w(p_i, t) at each vessel's own position for a spatial one.
+    """
+    current = model.config.current
+    if not current.is_uniform:
+        return np.asarray(current.velocity(current_state, positions, t))
     return np.broadcast_to(current_now(model, current_state, t)[:, None, :], positions.shape)
 
 

@@ -7,8 +7,23 @@ single environment (batch shape ``()``) and a batch of environments (batch shape
   currents),
 * ``advance(state, t, dt, rng)`` moves a stochastic state forward by one control period,
 * ``velocity(state, points, t)`` is w at ``points`` of shape ``(*batch, P, 2)`` in m/s,
+* ``max_speed(horizon)`` bounds ‖w‖ over every point of the plane (vessels leave Q) and 0 ≤ t ≤ horizon,
 * ``displacement(state, t, durations)`` is D(T) = ∫_t^{t+T} w(τ) dτ in m for a spatially uniform
   current, the drift the flow-warped metric (docs/model.md §4) needs.
+
+Spatially uniform currents (``is_uniform = True``: every vessel feels the same w(t), ``uniform_velocity``):
+
+* :class:`ZeroCurrent`, :class:`ConstantCurrent`, :class:`ExponentialCurrent` (the paper's),
+  :class:`RotaryTidalCurrent`, :class:`GaussMarkovCurrent` (the paper's random one), :class:`FrozenUniformCurrent`.
+
+Analytic spatial fields (``is_uniform = False``, :class:`SpatialCurrentField`: each vessel feels w at its own
+position; there is no single w(t) and no path-independent drift, so ``uniform_velocity`` and ``displacement``
+raise and the flow-warped partition refuses them):
+
+* :class:`DoubleGyre` (the time-periodic double gyre of Shadden et al. 2005, mapped onto a region),
+* :class:`LambOseenVortex` (a viscous vortex, optionally drifting with a background current),
+* :class:`ShearFlow` (a Poiseuille jet or a tanh shear layer along x),
+* :class:`TidalStream` (a progressive tidal wave: the tide's phase varies across Q).
 
 Times are in s, velocities in m/s, displacements in m. ``t`` is a scalar or an array of the batch shape
 (copies of a batched environment keep their own clocks).
@@ -19,6 +34,7 @@ from __future__ import annotations
 import math
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 from numpy.typing import NDArray
@@ -35,6 +51,11 @@ __all__ = [
     "RotaryTidalCurrent",
     "GaussMarkovCurrent",
     "FrozenUniformCurrent",
+    "SpatialCurrentField",
+    "DoubleGyre",
+    "LambOseenVortex",
+    "ShearFlow",
+    "TidalStream",
     "FIG2_CURRENT",
     "ZUO2016_CURRENT",
 ]
@@ -47,7 +68,11 @@ def _expand_time(t: FloatArray | float, target_ndim: int) -> FloatArray:
 
 
 class CurrentField(ABC):
-    """A spatially uniform current w(t) (the paper's model); subclasses are frozen dataclasses."""
+    """A current w(q, t); subclasses are frozen dataclasses. The paper's currents are spatially uniform, w(t)."""
+
+    #: True for a spatially uniform current w(t): every vessel feels the same w, ``uniform_velocity`` and
+    #: ``displacement`` are defined. False for a field w(q, t) (:class:`SpatialCurrentField`).
+    is_uniform: bool = True
 
     #: True when D(T) = T·w(t) for every trip length T (a steady current, or one the metric holds at its
     #: present value), so the warped fixed point of docs/model.md §4 is the frozen-current time itself.
@@ -66,7 +91,7 @@ class CurrentField(ABC):
 
     @abstractmethod
     def uniform_velocity(self, state: FloatArray, t: FloatArray | float) -> FloatArray:
-        """w(t) in m/s, shape ``(*batch, 2)``."""
+        """w(t) in m/s, shape ``(*batch, 2)`` (a uniform current only)."""
 
     @abstractmethod
     def displacement(self, state: FloatArray, t: FloatArray | float, durations: FloatArray) -> FloatArray:
@@ -77,11 +102,18 @@ class CurrentField(ABC):
 
     @abstractmethod
     def max_speed(self, horizon: float) -> float:
-        """An upper bound of ‖w(t)‖ (m/s) over 0 ≤ t ≤ ``horizon`` s."""
+        """An upper bound of ‖w(q, t)‖ (m/s) over every point q of the plane and 0 ≤ t ≤ ``horizon`` s."""
 
     def require_resolved_by(self, physics_step: float) -> None:
         """Refuse (``FieldValueError`` naming the field) a time scale the physics step ``physics_step`` (s)
         cannot resolve; no constraint by default.
+        """
+        return None
+
+    def kernel_spec(self) -> tuple[int, FloatArray] | None:
+        """A spatial field's formula for the compiled integrator: (code, parameters), the ``FIELD_*`` code and the
+        formula's arguments after the coordinates. None (the default) integrates a spatial field with the numpy
+        reference; a uniform current is tabulated at the stage times instead and never asked.
         """
         return None
 
@@ -370,3 +402,457 @@ FIG2_CURRENT = ExponentialCurrent(offset=(0.0, 0.0), amplitude=(-0.6, -0.4), dec
 
 #: The current of the paper's §5, w(t) = [1 + 0.2e^{−0.6t}, 1 + 0.3e^{−0.4t}] m/s, t in s (docs/model.md §2).
 ZUO2016_CURRENT = ExponentialCurrent(offset=(1.0, 1.0), amplitude=(0.2, 0.3), decay_rate=(0.6, 0.4), slope=(0.0, 0.0))
+
+
+# ---------------------------------------------------------------------------------------------- spatial fields
+
+
+class SpatialCurrentField(CurrentField):
+    """A current that varies over the plane, w(q, t): each vessel feels it at its own position (docs/model.md §2).
+
+    Deterministic (no state) and analytic; ``max_speed`` bounds ‖w‖ over the whole plane, not only Q. There is
+    no single w(t) and the drift ∫ w dτ depends on the path, so :meth:`uniform_velocity` and :meth:`displacement`
+    raise ``NotImplementedError``: the flow-warped partition (metric kind ``"warped"``) cannot take a spatial
+    field; the travel-time partition (metric kind ``"reach"``) is the one for it.
+    """
+
+    is_uniform = False
+
+    def uniform_velocity(self, state: FloatArray, t: FloatArray | float) -> FloatArray:
+        raise NotImplementedError(
+            f"{type(self).__name__} is a spatially varying current: it has no single w(t) (uniform_velocity); "
+            f"evaluate velocity(state, points, t) at the points. {_SPATIAL_PARTITION_HINT}"
+        )
+
+    def displacement(self, state: FloatArray, t: FloatArray | float, durations: FloatArray) -> FloatArray:
+        raise NotImplementedError(
+            f"{type(self).__name__} is a spatially varying current: the drift D(T) = ∫ w dτ of a uniform current "
+            f"(displacement) is not defined for it (it depends on the path). {_SPATIAL_PARTITION_HINT}"
+        )
+
+    @abstractmethod
+    def velocity(self, state: FloatArray, points: FloatArray, t: FloatArray | float) -> FloatArray:
+        """The current w at ``points`` (``(*batch, P, 2)``, m) and time ``t``: m/s, ``(*batch, P, 2)``."""
+
+
+#: Codes of the analytic fields' formulas for the compiled integrator (:meth:`SpatialCurrentField.kernel_spec`).
+FIELD_DOUBLE_GYRE, FIELD_LAMB_OSEEN, FIELD_JET, FIELD_SHEAR_LAYER, FIELD_TIDAL_STREAM = 1, 2, 3, 4, 5
+
+_SPATIAL_PARTITION_HINT = (
+    "The flow-warped partition (metric kind 'warped') needs a spatially uniform current; use metric kind 'reach' "
+    "(the travel-time partition) for a spatial one."
+)
+
+
+def _coordinates(
+    state: FloatArray, points: FloatArray, t: FloatArray | float
+) -> tuple[FloatArray, FloatArray, FloatArray, tuple[int, ...]]:
+    """The coordinates x and y (m) of ``points`` (*batch, P, 2), the clock ``t`` (scalar or the batch shape) with
+    a trailing axis against them, and the broadcast shape (*batch, P) of the three with the state's batch.
+    """
+    points = np.asarray(points, dtype=np.float64)
+    t_col = np.asarray(t, dtype=np.float64)[..., None]
+    shape = np.broadcast_shapes(points.shape[:-1], t_col.shape, np.shape(state)[:-1] + (1,))
+    return points[..., 0], points[..., 1], t_col, shape
+
+
+def _stacked(u: FloatArray, v: FloatArray, shape: tuple[int, ...]) -> FloatArray:
+    """(u, v) broadcast to ``shape`` and stacked on a last axis of 2."""
+    out = np.empty(shape + (2,))
+    out[..., 0] = u
+    out[..., 1] = v
+    return out
+
+
+def _peak_factor(omega: float, horizon: float) -> float:
+    """The largest |sin(ωt)| over 0 ≤ t ≤ ``horizon``."""
+    reach = omega * max(horizon, 0.0)
+    return 1.0 if reach >= 0.5 * math.pi else math.sin(reach)
+
+
+def double_gyre_velocity(
+    x: FloatArray | float,
+    y: FloatArray | float,
+    t: FloatArray | float,
+    amplitude: float,
+    epsilon: float,
+    omega: float,
+    x_min: float,
+    half_width: float,
+    y_min: float,
+    height: float,
+) -> tuple[FloatArray, FloatArray]:
+    """(u, v) of :class:`DoubleGyre` at (x, y) m and t s, m/s; for numpy arrays and scalars alike.
+
+    x' = (x − x_min)/half_width folded into [0, 2] by odd reflection (period 4), y' = (y − y_min)/height,
+    f = a x'² + b x' with a = ε sin ωt, b = 1 − 2ε sin ωt; u = −σ A sin(πf) cos(πy'),
+    v = A (height/half_width) cos(πf) sin(πy') ∂f/∂x' (σ = −1 on a mirrored copy).
+    """
+    wrapped = np.mod((x - x_min) / half_width, 4.0)
+    folded = 2.0 - np.abs(2.0 - wrapped)
+    sign = 1.0 - 2.0 * (wrapped > 2.0)
+    s = np.sin(omega * t)
+    a = epsilon * s
+    b = 1.0 - 2.0 * a
+    f = (a * folded + b) * folded
+    df = 2.0 * a * folded + b
+    ys = np.pi * (y - y_min) / height
+    u = -sign * amplitude * np.sin(np.pi * f) * np.cos(ys)
+    v = amplitude * (height / half_width) * np.cos(np.pi * f) * np.sin(ys) * df
+    return u, v
+
+
+@dataclass(frozen=True)
+class DoubleGyre(SpatialCurrentField):
+    """The time-periodic double gyre (Shadden, Lekien & Marsden 2005) mapped onto a region, docs/model.md §2.
+
+    The region R = (x_min, x_max, y_min, y_max) maps onto the unit domain [0, 2] × [0, 1] by
+    x' = (x − x_min)/L with L = (x_max − x_min)/2 (the half-width) and y' = (y − y_min)/H with H = y_max − y_min.
+    There the stream function is ψ = (A·H/π)·sin(π f(x', t))·sin(π y') m²/s, with
+    f(x', t) = a(t) x'² + b(t) x', a = ε sin ωt, b = 1 − 2ε sin ωt, ω = 2π/period, and
+    w = (u, v) = (−∂ψ/∂y, ∂ψ/∂x):
+
+        u = −A sin(πf) cos(πy'),   v = A (H/L) cos(πf) sin(πy') ∂f/∂x',   ∂f/∂x' = 2a x' + b,
+
+    divergence-free. Two counter-rotating gyres fill R (clockwise on the left for A > 0), their common wall
+    x' = 1 + O(ε) swinging left and right once per period. A is the peak speed of the steady gyres (ε = 0) when
+    R is twice as wide as it is high (H = L); Shadden's A_S on [0, 2] × [0, 1] m is A = π·A_S. Beyond R the field
+    continues by odd reflection of ψ in x' about the walls x' = 0 and x' = 2 (the mirrored gyre pair, period 4 in
+    x'; continuous velocity) and periodically in y' (the formula itself), so it is bounded everywhere:
+    ‖w‖ ≤ A·max(1, (H/L)(1 + 2ε|sin ωt|)).
+
+    Attributes:
+        amplitude: A, m/s (≥ 0).
+        epsilon: ε, the wall's swing (dimensionless, in [0, 0.5]: f stays monotone on [0, 2]).
+        period: 2π/ω, s (> 0).
+        region: R = (x_min, x_max, y_min, y_max), m (max > min).
+    """
+
+    amplitude: float = 0.2
+    epsilon: float = 0.1
+    period: float = 600.0
+    region: tuple[float, float, float, float] = (0.0, 60.0, 0.0, 60.0)
+
+    def __post_init__(self) -> None:
+        check_fields(self)
+        require_non_negative(self, "amplitude")
+        require(self, 0.0 <= self.epsilon <= 0.5, "epsilon", "in [0, 0.5]")
+        require_positive(self, "period")
+        x_min, x_max, y_min, y_max = self.region
+        require(self, x_max > x_min and y_max > y_min, "region", "(x_min, x_max, y_min, y_max) with max > min, in m")
+
+    @property
+    def omega(self) -> float:
+        """ω = 2π/period, rad/s."""
+        return 2.0 * math.pi / self.period
+
+    @property
+    def half_width(self) -> float:
+        """L = (x_max − x_min)/2, m: one gyre's width."""
+        return 0.5 * (self.region[1] - self.region[0])
+
+    @property
+    def height(self) -> float:
+        """H = y_max − y_min, m."""
+        return self.region[3] - self.region[2]
+
+    def require_resolved_by(self, physics_step: float) -> None:
+        """A moving wall (ε > 0) swings once in at least two physics steps (period ≥ 2 × step)."""
+        if self.epsilon > 0.0:
+            require(self, self.period >= 2.0 * physics_step, "period", f"≥ 2 × the physics step ({physics_step:.3g} s)")
+
+    def stream_function(self, state: FloatArray, points: FloatArray, t: FloatArray | float) -> FloatArray:
+        """ψ(q, t) = (A·H/π)·σ·sin(π f(x', t))·sin(π y') at ``points`` (*batch, P, 2), m²/s (σ the reflection)."""
+        x, y, t_col, shape = _coordinates(state, points, t)
+        x_min, _, y_min, _ = self.region
+        wrapped = np.mod((x - x_min) / self.half_width, 4.0)
+        folded = 2.0 - np.abs(2.0 - wrapped)
+        sign = 1.0 - 2.0 * (wrapped > 2.0)
+        a = self.epsilon * np.sin(self.omega * t_col)
+        f = (a * folded + 1.0 - 2.0 * a) * folded
+        psi = (
+            sign
+            * (self.amplitude * self.height / math.pi)
+            * np.sin(math.pi * f)
+            * np.sin(math.pi * (y - y_min) / self.height)
+        )
+        return np.broadcast_to(psi, shape).copy()
+
+    def kernel_spec(self) -> tuple[int, FloatArray]:
+        x_min, _, y_min, _ = self.region
+        parameters = [self.amplitude, self.epsilon, self.omega, x_min, self.half_width, y_min, self.height]
+        return FIELD_DOUBLE_GYRE, np.array(parameters)
+
+    def velocity(self, state: FloatArray, points: FloatArray, t: FloatArray | float) -> FloatArray:
+        x, y, t_col, shape = _coordinates(state, points, t)
+        x_min, _, y_min, _ = self.region
+        u, v = double_gyre_velocity(
+            x, y, t_col, self.amplitude, self.epsilon, self.omega, x_min, self.half_width, y_min, self.height
+        )
+        return _stacked(u, v, shape)
+
+    def max_speed(self, horizon: float) -> float:
+        """A·max(1, (H/L)(1 + 2ε·max|sin ωt|)), attained at a wall's midpoint (derivation in the class docstring:
+        u² + v² ≤ A²[p q + (H/L)² f′² (1 − p)(1 − q)] with p = sin²πf, q = cos²πy' in [0, 1], a bilinear form
+        largest at a corner, and |f′| ≤ 1 + 2ε|sin ωt| on [0, 2]).
+        """
+        slope = 1.0 + 2.0 * self.epsilon * _peak_factor(self.omega, horizon)
+        return float(self.amplitude * max(1.0, self.height / self.half_width * slope))
+
+
+def _lamb_oseen_peak() -> tuple[float, float]:
+    """(ρ*, h*): h(ρ) = (1 − e^{−ρ²})/ρ is largest at ρ*² = z, the positive root of e^z = 1 + 2z (Newton), where
+    h* = 2ρ*/(1 + 2ρ*²).
+    """
+    z = 1.5
+    for _ in range(60):
+        step = (math.exp(z) - 1.0 - 2.0 * z) / (math.exp(z) - 2.0)
+        z -= step
+        if abs(step) < 1e-16 * z:
+            break
+    rho = math.sqrt(z)
+    return rho, 2.0 * rho / (1.0 + 2.0 * z)
+
+
+#: ρ* ≈ 1.1209 (the Lamb–Oseen swirl peaks at r = ρ*·r_c) and h* ≈ 0.6382 (its peak is h*·Γ/(2π r_c)).
+LAMB_OSEEN_PEAK_RADIUS, LAMB_OSEEN_PEAK_FACTOR = _lamb_oseen_peak()
+
+
+#: The least normal double, added to s = r²/r_c² so that g(s) = (1 − e^{−s})/s is exact (1) at the centre.
+_TINY = float(np.finfo(np.float64).tiny)
+
+
+def lamb_oseen_velocity(
+    x: FloatArray | float,
+    y: FloatArray | float,
+    centre_x: float,
+    centre_y: float,
+    circulation: float,
+    core_radius: float,
+    background_x: float,
+    background_y: float,
+) -> tuple[FloatArray, FloatArray]:
+    """(u, v) of :class:`LambOseenVortex` at (x, y) m, m/s; for numpy arrays and scalars alike.
+
+    w = b + Γ/(2π r_c²)·g(s)·(−Δy, Δx) with s = r²/r_c², g(s) = (1 − e^{−s})/s (→ 1 at the centre, where
+    v_θ ≈ Γ r/(2π r_c²)); g is evaluated as −expm1(−s − δ)/(s + δ), δ the least normal double, exact at s = 0.
+    """
+    dx = x - centre_x
+    dy = y - centre_y
+    s = (dx * dx + dy * dy) / (core_radius * core_radius) + _TINY
+    scale = circulation / (2.0 * np.pi * core_radius * core_radius) * (-np.expm1(-s) / s)
+    return background_x - scale * dy, background_y + scale * dx
+
+
+@dataclass(frozen=True)
+class LambOseenVortex(SpatialCurrentField):
+    """A Lamb–Oseen vortex (a viscous line vortex) with an optional uniform drift b, docs/model.md §2.
+
+    Around the centre c, at r = ‖q − c‖, the swirl is azimuthal with
+
+        v_θ(r) = Γ/(2πr)·(1 − e^{−r²/r_c²})   (→ Γ r/(2π r_c²) as r → 0, solid-body rotation in the core),
+
+    so w(q) = b + v_θ(r)·(−(y − c_y), x − c_x)/r: steady and divergence-free. v_θ peaks at r = 1.1209·r_c
+    (r²/r_c² the root of e^z = 1 + 2z) at 0.6382·|Γ|/(2π r_c), so ‖w‖ ≤ ‖b‖ + 0.6382·|Γ|/(2π r_c) everywhere.
+    The drift b does not carry the vortex along (the centre is fixed): it is a background current.
+
+    Attributes:
+        centre: c, m.
+        circulation: Γ, m²/s (> 0 counter-clockwise).
+        core_radius: r_c, m (> 0).
+        background: b, m/s.
+    """
+
+    centre: tuple[float, float] = (30.0, 30.0)
+    circulation: float = 20.0
+    core_radius: float = 10.0
+    background: tuple[float, float] = (0.0, 0.0)
+
+    def __post_init__(self) -> None:
+        check_fields(self)
+        require_positive(self, "core_radius")
+
+    @property
+    def peak_radius(self) -> float:
+        """The radius where v_θ peaks, m (≈ 1.1209 r_c)."""
+        return LAMB_OSEEN_PEAK_RADIUS * self.core_radius
+
+    @property
+    def peak_swirl_speed(self) -> float:
+        """max_r |v_θ(r)| ≈ 0.6382 |Γ|/(2π r_c), m/s."""
+        return LAMB_OSEEN_PEAK_FACTOR * abs(self.circulation) / (2.0 * math.pi * self.core_radius)
+
+    def swirl_speed(self, radius: FloatArray | float) -> FloatArray:
+        """v_θ(r) = Γ/(2πr)(1 − e^{−r²/r_c²}) at ``radius`` (m), m/s (signed like Γ; the r → 0 limit 0)."""
+        r = np.asarray(radius, dtype=np.float64)
+        s = (r / self.core_radius) ** 2 + _TINY
+        return self.circulation / (2.0 * math.pi * self.core_radius**2) * (-np.expm1(-s) / s) * r
+
+    def kernel_spec(self) -> tuple[int, FloatArray]:
+        return FIELD_LAMB_OSEEN, np.array([*self.centre, self.circulation, self.core_radius, *self.background])
+
+    def velocity(self, state: FloatArray, points: FloatArray, t: FloatArray | float) -> FloatArray:
+        x, y, _, shape = _coordinates(state, points, t)
+        return _stacked(
+            *lamb_oseen_velocity(x, y, *self.centre, self.circulation, self.core_radius, *self.background), shape
+        )
+
+    def max_speed(self, horizon: float) -> float:
+        return float(math.hypot(*self.background) + self.peak_swirl_speed)
+
+
+ShearProfile = Literal["jet", "tanh"]
+
+
+def jet_velocity(
+    y: FloatArray | float, speed: float, centre_y: float, half_width: float, background_x: float, background_y: float
+) -> tuple[FloatArray, FloatArray]:
+    """(u, v) of the ``"jet"`` :class:`ShearFlow`: b + (U·max(0, 1 − η²), 0), η = (y − y_c)/half_width, m/s."""
+    eta = (y - centre_y) / half_width
+    return background_x + speed * np.maximum(0.0, 1.0 - eta * eta), background_y + 0.0 * eta
+
+
+def shear_layer_velocity(
+    y: FloatArray | float, speed: float, centre_y: float, half_width: float, background_x: float, background_y: float
+) -> tuple[FloatArray, FloatArray]:
+    """(u, v) of the ``"tanh"`` :class:`ShearFlow`: b + (U·tanh η, 0), η = (y − y_c)/half_width, m/s."""
+    eta = (y - centre_y) / half_width
+    return background_x + speed * np.tanh(eta), background_y + 0.0 * eta
+
+
+@dataclass(frozen=True)
+class ShearFlow(SpatialCurrentField):
+    """A steady current along x whose speed varies across y, plus an optional uniform background b (docs/model.md §2).
+
+    With η = (y − y_c)/half_width, w(q) = b + (U·p(η), 0) and the profile p:
+
+    * ``"jet"``: p = max(0, 1 − η²), a Poiseuille (parabolic) jet of half-width ``half_width``, still water
+      beyond it (continuous, its shear jumps at |η| = 1);
+    * ``"tanh"``: p = tanh η, a shear layer from −U (below) to +U (above), the steepest shear U/half_width at y_c.
+
+    Divergence-free (u depends on y alone). ‖w‖ ≤ max(‖b‖, ‖b + (U, 0)‖) (jet) or
+    √((|b_x| + |U|)² + b_y²) (tanh) everywhere.
+
+    Attributes:
+        speed: U, the jet's centreline speed or the layer's far speed, m/s (signed: < 0 flows towards −x).
+        centre_y: y_c, m.
+        half_width: m (> 0).
+        profile: ``"jet"`` or ``"tanh"``.
+        background: b, m/s.
+    """
+
+    speed: float = 0.3
+    centre_y: float = 30.0
+    half_width: float = 15.0
+    profile: ShearProfile = "jet"
+    background: tuple[float, float] = (0.0, 0.0)
+
+    def __post_init__(self) -> None:
+        check_fields(self)
+        require_positive(self, "half_width")
+
+    def along_speed(self, y: FloatArray | float) -> FloatArray:
+        """U·p((y − y_c)/half_width), the profile's speed along x at ``y`` (m), m/s (without the background)."""
+        formula = jet_velocity if self.profile == "jet" else shear_layer_velocity
+        return formula(np.asarray(y, dtype=np.float64), self.speed, self.centre_y, self.half_width, 0.0, 0.0)[0]
+
+    def kernel_spec(self) -> tuple[int, FloatArray]:
+        code = FIELD_JET if self.profile == "jet" else FIELD_SHEAR_LAYER
+        return code, np.array([self.speed, self.centre_y, self.half_width, *self.background])
+
+    def velocity(self, state: FloatArray, points: FloatArray, t: FloatArray | float) -> FloatArray:
+        _, y, _, shape = _coordinates(state, points, t)
+        formula = jet_velocity if self.profile == "jet" else shear_layer_velocity
+        return _stacked(*formula(y, self.speed, self.centre_y, self.half_width, *self.background), shape)
+
+    def max_speed(self, horizon: float) -> float:
+        bx, by = self.background
+        if self.profile == "jet":
+            return float(max(math.hypot(bx, by), math.hypot(bx + self.speed, by)))
+        return float(math.hypot(abs(bx) + abs(self.speed), by))
+
+
+def tidal_stream_velocity(
+    x: FloatArray | float,
+    y: FloatArray | float,
+    t: FloatArray | float,
+    mean: float,
+    amplitude: float,
+    omega: float,
+    wavenumber_x: float,
+    wavenumber_y: float,
+    phase: float,
+    axis_x: float,
+    axis_y: float,
+) -> tuple[FloatArray, FloatArray]:
+    """(u, v) of :class:`TidalStream`: (m + A cos(ωt − k·q + φ₀))·(cos θ, sin θ) at (x, y) m and t s, m/s."""
+    speed = mean + amplitude * np.cos(omega * t - (wavenumber_x * x + wavenumber_y * y) + phase)
+    return speed * axis_x, speed * axis_y
+
+
+@dataclass(frozen=True)
+class TidalStream(SpatialCurrentField):
+    """A rectilinear tidal stream whose phase travels across the region (a progressive tidal wave), docs/model.md §2.
+
+        w(q, t) = (m + A cos(ωt − k·q + φ₀))·(cos θ, sin θ),   ω = 2π/period,   k = (2π/λ)(cos θ_k, sin θ_k),
+
+    q in m in the scenario's frame (φ₀ is the phase at its origin). The stream floods and ebbs along θ while the
+    phase advances along θ_k at the wave speed λ/period, so points λ/2 apart along θ_k run in opposite phase.
+    With θ_k = θ (a wave travelling along its own stream, the default) the field is not divergence-free (the
+    surface rises and falls, shallow-water continuity); with θ_k ⟂ θ it is. A real tide's wavelength is hundreds
+    of km; one comparable to Q stands for a phase lag across it (a headland, a channel's bend). ‖w‖ ≤ |m| + A.
+
+    Attributes:
+        mean: m, the residual current along θ, m/s (signed).
+        amplitude: A, m/s (≥ 0).
+        period: s (> 0).
+        wavelength: λ, m (> 0).
+        direction: θ, the stream's axis, rad.
+        wave_direction: θ_k, where the phase travels, rad (None: along θ).
+        phase: φ₀, rad.
+    """
+
+    mean: float = 0.1
+    amplitude: float = 0.2
+    period: float = 900.0
+    wavelength: float = 240.0
+    direction: float = 0.0
+    wave_direction: float | None = None
+    phase: float = 0.0
+
+    def __post_init__(self) -> None:
+        check_fields(self)
+        require_non_negative(self, "amplitude")
+        require_positive(self, "period", "wavelength")
+
+    def require_resolved_by(self, physics_step: float) -> None:
+        """The tide turns once in at least two physics steps (period ≥ 2 × step, the Nyquist limit)."""
+        require(self, self.period >= 2.0 * physics_step, "period", f"≥ 2 × the physics step ({physics_step:.3g} s)")
+
+    @property
+    def wavenumber(self) -> tuple[float, float]:
+        """The wave vector k = (2π/λ)(cos θ_k, sin θ_k), rad/m."""
+        angle = self.direction if self.wave_direction is None else self.wave_direction
+        size = 2.0 * math.pi / self.wavelength
+        return size * math.cos(angle), size * math.sin(angle)
+
+    def along_speed(self, state: FloatArray, points: FloatArray, t: FloatArray | float) -> FloatArray:
+        """The signed speed m + A cos(ωt − k·q + φ₀) along θ at ``points`` (*batch, P, 2), m/s."""
+        w = self.velocity(state, points, t)
+        return w[..., 0] * math.cos(self.direction) + w[..., 1] * math.sin(self.direction)
+
+    def kernel_spec(self) -> tuple[int, FloatArray]:
+        return FIELD_TIDAL_STREAM, np.array(self._parameters())
+
+    def _parameters(self) -> tuple[float, ...]:
+        """The arguments of :func:`tidal_stream_velocity` after (x, y, t)."""
+        omega = 2.0 * math.pi / self.period
+        axis = (math.cos(self.direction), math.sin(self.direction))
+        return (self.mean, self.amplitude, omega, *self.wavenumber, self.phase, *axis)
+
+    def velocity(self, state: FloatArray, points: FloatArray, t: FloatArray | float) -> FloatArray:
+        x, y, t_col, shape = _coordinates(state, points, t)
+        return _stacked(*tidal_stream_velocity(x, y, t_col, *self._parameters()), shape)
+
+    def max_speed(self, horizon: float) -> float:
+        return float(abs(self.mean) + self.amplitude)

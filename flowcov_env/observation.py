@@ -144,7 +144,8 @@ class StateLayout:
       measured density (1);
       ``kernel_centres`` (2m) the density's kernel centres μ_j mapped like positions (Q → [−1, 1]²);
       ``kernel_weights`` (m) its weights a_j / max_j a_j;
-      ``current`` (2) w(t) / U (a uniform current's whole state, with the time);
+      ``current`` (2) w(t) / U (a uniform current's whole state, with the time; for a spatial current w at Q's
+      centre, the field's phase: the current at each vessel is in its observation);
       ``time`` (1) the episode's fraction elapsed.
     Entries are clipped to the bounds, which are also ``state_space``'s (finite).
     """

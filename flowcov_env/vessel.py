@@ -7,7 +7,10 @@ State, per vessel, as arrays with any leading batch axes ``(..., n_vessels, 3)``
 
 Coefficients, ``(..., n_vessels, 6)`` in the order of :data:`COEFFICIENT_NAMES`, so each vessel of each
 copy may carry its own (randomised) model. The integrator is a fixed-step RK4 with the input held over
-each physics substep and the current evaluated at the vessel's own position at every stage.
+each physics substep and the current evaluated at the vessel's own position at every stage: compiled for a
+uniform current tabulated at the stage times (:func:`integrate_uniform_kernel`) and for an analytic spatial
+field evaluated at the stage positions (:func:`integrate_field_kernel`), in numpy for any current
+(:func:`rk4_substep`).
 """
 
 from __future__ import annotations
@@ -20,6 +23,17 @@ import numpy as np
 from numpy.typing import NDArray
 
 from flowcov_env._numba import njit, prange
+from flowcov_env.currents import (
+    FIELD_DOUBLE_GYRE,
+    FIELD_JET,
+    FIELD_LAMB_OSEEN,
+    FIELD_SHEAR_LAYER,
+    double_gyre_velocity,
+    jet_velocity,
+    lamb_oseen_velocity,
+    shear_layer_velocity,
+    tidal_stream_velocity,
+)
 from flowcov_env.validation import check_fields, require
 
 FloatArray = NDArray[np.float64]
@@ -468,6 +482,220 @@ def integrate_uniform_parallel(
             gain,
             limits,
             currents,
+            h,
+            speed_limit,
+            eta_out,
+            nu_out,
+            tau_mean,
+            sound,
+        )
+
+
+# ------------------------------------------------------------------------------- compiled, spatial fields
+# The analytic fields of flowcov_env.currents, compiled from the same formulas the numpy classes evaluate.
+_double_gyre = njit(inline="always")(double_gyre_velocity)
+_lamb_oseen = njit(inline="always")(lamb_oseen_velocity)
+_jet = njit(inline="always")(jet_velocity)
+_shear_layer = njit(inline="always")(shear_layer_velocity)
+_tidal_stream = njit(inline="always")(tidal_stream_velocity)
+
+
+@njit(inline="always")
+def _field_velocity(code, p, x, y, t):
+    """w(x, y, t) of the analytic field ``code`` with parameters ``p`` (``SpatialCurrentField.kernel_spec``)."""
+    if code == FIELD_DOUBLE_GYRE:
+        return _double_gyre(x, y, t, p[0], p[1], p[2], p[3], p[4], p[5], p[6])
+    if code == FIELD_LAMB_OSEEN:
+        return _lamb_oseen(x, y, p[0], p[1], p[2], p[3], p[4], p[5])
+    if code == FIELD_JET:
+        return _jet(y, p[0], p[1], p[2], p[3], p[4])
+    if code == FIELD_SHEAR_LAYER:
+        return _shear_layer(y, p[0], p[1], p[2], p[3], p[4])
+    return _tidal_stream(x, y, t, p[0], p[1], p[2], p[3], p[4], p[5], p[6], p[7])  # FIELD_TIDAL_STREAM
+
+
+@njit
+def _integrate_field_copy(
+    b,
+    eta,
+    nu,
+    coefficients,
+    tau_fixed,
+    setpoint,
+    velocity_mode,
+    nominal,
+    gain,
+    limits,
+    field_code,
+    field_parameters,
+    t,
+    substeps,
+    h,
+    speed_limit,
+    eta_out,
+    nu_out,
+    tau_mean,
+    sound,
+):
+    """Copy ``b`` of :func:`integrate_field_kernel`."""
+    half = 0.5 * h
+    m_u0, m_v0, m_r0, d_u0, d_r0 = nominal[0], nominal[1], nominal[2], nominal[3], nominal[5]
+    for i in range(eta.shape[1]):
+        x, y, psi = eta[b, i, 0], eta[b, i, 1], eta[b, i, 2]
+        u, v, r = nu[b, i, 0], nu[b, i, 1], nu[b, i, 2]
+        m_u, m_v, m_r = coefficients[b, i, 0], coefficients[b, i, 1], coefficients[b, i, 2]
+        d_u, d_v, d_r = coefficients[b, i, 3], coefficients[b, i, 4], coefficients[b, i, 5]
+        sum_u = 0.0
+        sum_r = 0.0
+        for s in range(substeps):
+            if velocity_mode:
+                tau_u, tau_r = _tracking_law(
+                    u,
+                    v,
+                    r,
+                    setpoint[b, i, 0],
+                    setpoint[b, i, 1],
+                    m_u0,
+                    m_v0,
+                    m_r0,
+                    d_u0,
+                    d_r0,
+                    gain,
+                    limits[0],
+                    limits[1],
+                )
+            else:
+                tau_u, tau_r = tau_fixed[b, i, 0], tau_fixed[b, i, 1]
+            t1 = t[b] + s * h  # the stage times as the numpy reference adds them
+            t2 = t1 + half
+            t4 = t1 + h
+            w1x, w1y = _field_velocity(field_code, field_parameters, x, y, t1)
+            k1x, k1y, k1p = _kinematic_rates(psi, u, v, r, w1x, w1y)
+            k1u, k1v, k1r = _body_rates(u, v, r, tau_u, tau_r, m_u, m_v, m_r, d_u, d_v, d_r)
+            x2, y2, p2 = _rk4_stage(x, k1x, half), _rk4_stage(y, k1y, half), _rk4_stage(psi, k1p, half)
+            u2, v2, r2 = _rk4_stage(u, k1u, half), _rk4_stage(v, k1v, half), _rk4_stage(r, k1r, half)
+            w2x, w2y = _field_velocity(field_code, field_parameters, x2, y2, t2)
+            k2x, k2y, k2p = _kinematic_rates(p2, u2, v2, r2, w2x, w2y)
+            k2u, k2v, k2r = _body_rates(u2, v2, r2, tau_u, tau_r, m_u, m_v, m_r, d_u, d_v, d_r)
+            x3, y3, p3 = _rk4_stage(x, k2x, half), _rk4_stage(y, k2y, half), _rk4_stage(psi, k2p, half)
+            u3, v3, r3 = _rk4_stage(u, k2u, half), _rk4_stage(v, k2v, half), _rk4_stage(r, k2r, half)
+            w3x, w3y = _field_velocity(field_code, field_parameters, x3, y3, t2)
+            k3x, k3y, k3p = _kinematic_rates(p3, u3, v3, r3, w3x, w3y)
+            k3u, k3v, k3r = _body_rates(u3, v3, r3, tau_u, tau_r, m_u, m_v, m_r, d_u, d_v, d_r)
+            x4, y4, p4 = _rk4_stage(x, k3x, h), _rk4_stage(y, k3y, h), _rk4_stage(psi, k3p, h)
+            u4, v4, r4 = _rk4_stage(u, k3u, h), _rk4_stage(v, k3v, h), _rk4_stage(r, k3r, h)
+            w4x, w4y = _field_velocity(field_code, field_parameters, x4, y4, t4)
+            k4x, k4y, k4p = _kinematic_rates(p4, u4, v4, r4, w4x, w4y)
+            k4u, k4v, k4r = _body_rates(u4, v4, r4, tau_u, tau_r, m_u, m_v, m_r, d_u, d_v, d_r)
+            x = _rk4_combine(x, k1x, k2x, k3x, k4x, h)
+            y = _rk4_combine(y, k1y, k2y, k3y, k4y, h)
+            psi = _rk4_combine(psi, k1p, k2p, k3p, k4p, h)
+            u = _rk4_combine(u, k1u, k2u, k3u, k4u, h)
+            v = _rk4_combine(v, k1v, k2v, k3v, k4v, h)
+            r = _rk4_combine(r, k1r, k2r, k3r, k4r, h)
+            sum_u += tau_u
+            sum_r += tau_r
+        eta_out[b, i, 0], eta_out[b, i, 1], eta_out[b, i, 2] = x, y, psi
+        nu_out[b, i, 0], nu_out[b, i, 1], nu_out[b, i, 2] = u, v, r
+        tau_mean[b, i, 0] = sum_u / substeps
+        tau_mean[b, i, 1] = sum_r / substeps
+        sound[b, i] = _state_is_sound(x, y, psi, u, v, r, speed_limit)
+
+
+@njit
+def integrate_field_kernel(
+    eta,
+    nu,
+    coefficients,
+    tau_fixed,
+    setpoint,
+    velocity_mode,
+    nominal,
+    gain,
+    limits,
+    field_code,
+    field_parameters,
+    t,
+    substeps,
+    h,
+    speed_limit,
+    eta_out,
+    nu_out,
+    tau_mean,
+    sound,
+):
+    """``substeps`` RK4 steps of (2)–(3) for (B, n) vessels in an analytic spatial field, felt by each vessel at
+    its own position at every stage (the arguments of :func:`integrate_uniform_kernel` but for the current).
+
+    Args:
+        field_code, field_parameters: the field, ``SpatialCurrentField.kernel_spec()`` (int, (K,) float).
+        t: (B,) each copy's time at the start of the control period, s.
+        substeps: RK4 steps of ``h`` s.
+    """
+    for b in range(eta.shape[0]):
+        _integrate_field_copy(
+            b,
+            eta,
+            nu,
+            coefficients,
+            tau_fixed,
+            setpoint,
+            velocity_mode,
+            nominal,
+            gain,
+            limits,
+            field_code,
+            field_parameters,
+            t,
+            substeps,
+            h,
+            speed_limit,
+            eta_out,
+            nu_out,
+            tau_mean,
+            sound,
+        )
+
+
+@njit(parallel=True)
+def integrate_field_parallel(
+    eta,
+    nu,
+    coefficients,
+    tau_fixed,
+    setpoint,
+    velocity_mode,
+    nominal,
+    gain,
+    limits,
+    field_code,
+    field_parameters,
+    t,
+    substeps,
+    h,
+    speed_limit,
+    eta_out,
+    nu_out,
+    tau_mean,
+    sound,
+):
+    """:func:`integrate_field_kernel` with the copies spread over the cores."""
+    for b in prange(eta.shape[0]):
+        _integrate_field_copy(
+            b,
+            eta,
+            nu,
+            coefficients,
+            tau_fixed,
+            setpoint,
+            velocity_mode,
+            nominal,
+            gain,
+            limits,
+            field_code,
+            field_parameters,
+            t,
+            substeps,
             h,
             speed_limit,
             eta_out,

@@ -1,0 +1,973 @@
+"""The travel-time partition in a spatially varying current w(q, t): Zermelo's problem on the grid graph.
+
+docs/model.md §4 for spatial flows: the travel time T(p, q) is the least time in which a vessel at p, moving at
+through-water speed U, can reach q through the flow; each grid point goes to the vessel that arrives first, at a
+cost f = (U·T)², and land (a boolean mask on the grid) is never entered.
+
+The method is a shortest path on the grid graph:
+
+* **Stencil.** From every node, an edge to each offset (i, j) (in cells) with max(|i|, |j|) ≤ R and
+  gcd(|i|, |j|) = 1 (R = 3: 32 directions, R = 4: 48). A straight line at an angle between two stencil
+  directions Δ apart is followed by a two-direction zigzag up to 1/cos(Δ/2) longer; the widest gap is the one
+  next to the axes, atan(1/R), so in still water the graph overestimates T by at most about 1/(8R²)
+  (1.3 % for R = 3, 0.7 % for R = 4, 0.45 % for R = 5), more in a current (the set of ground velocities is an
+  off-centre disk: 1.1 % for R = 4 at ‖w‖ = 0.3U). ``ReachConfig.stencil_radius = None`` takes
+  R = max(4, round(√(N/2.5))) for a grid N cells wide (4 at 32², 5 at 64², 7 at 128², 10 at 256²): that angular
+  error ∝ 1/R² and the edge's own error ∝ (R·h)² (below) then both fall as 1/N, so T converges as the grid is
+  refined.
+* **Edge time.** An edge of direction d̂ and length ℓ is crossed holding the track, at the ground speed reachable
+  along it, s = w·d̂ + √(U² − (w × d̂)²) (infinite time where U² < (w × d̂)² or s ≤ 0), with w taken at the edge's
+  midpoint (bilinear in the node samples: exact for a linear field). In a steady current that is ℓ/s, the
+  midpoint rule for ∫ dℓ/s along the edge (O(ℓ³·|∇²(1/s)|) per edge) and the closed form
+  :func:`flowcov_env.partition.metric.travel_time` of the edge. In a time-varying one the crossing time τ solves
+  ∫ s(w(t)) dt = ℓ over [t_dep, t_dep + τ], by the midpoint rule in ``CROSSING_STEPS`` = 4 steps of the
+  departure's ℓ/(4s): a real trajectory, so the graph does not beat the true optimum by more than the rules'
+  error. (w held at the departure time instead, ℓ/s(t_dep), is first order in the crossing time and the search
+  exploits it, edges that set off in a favourable current keeping it: 12 % too fast in a 0.3 m/s rotary tide of
+  period 600 s at 64², where an edge takes up to 1/6 of a period; the integral is within 1 % of the exact
+  straight-line time, tested.)
+* **Time.** Dijkstra with departure-time edge costs is exact on the graph when the edges are FIFO (leaving later
+  never arrives earlier, true unless the current changes by a sizeable fraction of U within one crossing). A
+  time-varying current is sampled on the grid nodes at t₀ + kΔt (``time_step``) and interpolated linearly in
+  time, an O(Δt²·|∂ₜₜw|) error in w that vanishes as Δt → 0 (tested). The samples cover the horizon the
+  arrivals need: a run whose crossings go past the last sample is repeated with twice the horizon (up to
+  ``max_doublings`` times; beyond that the last sample is held). A steady current is sampled once.
+* **Land.** An edge (and a source's straight start, below) is open only if its segment touches no land cell, the
+  cells taken as closed squares around the nodes: so a diagonal never slips between two land cells that meet at
+  a corner, and a coastline is kept at least half a cell off (an obstacle grows by up to about h/2).
+* **Sources.** A vessel at a continuous position p seeds every water node q within R cells of it (in cell
+  units, and with an open straight segment to it) with the time of the straight segment p → q, timed as an
+  edge (the closed form :func:`flowcov_env.partition.metric.travel_time` through the current at the segment's
+  midpoint, in a steady current); Dijkstra then runs from all the seeds. One multi-source pass labels every
+  node with the first vessel to arrive (the partition needs only the least time and its owner);
+  :func:`reach_times` runs one pass per vessel instead.
+
+A vessel whose seeds are all land or blocked reaches nothing (an empty cell). Where the current beats U the
+reachable set is a cone downstream, and the graph reaches it only up to its last stencil direction inside it.
+Points no vessel reaches get label −1 and their mass goes to ``unreachable_mass``. Without numba the kernels run
+as plain Python (slow).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+
+from flowcov_env._numba import njit, prange
+from flowcov_env.partition.cells import CellStatistics, Grid
+from flowcov_env.validation import check_fields, require
+
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
+BoolArray = NDArray[np.bool_]
+
+__all__ = [
+    "ReachConfig",
+    "GridFlow",
+    "sample_flow",
+    "stencil_offsets",
+    "reach_times",
+    "reach_partition",
+]
+
+#: Widening of the land cells' squares in the segment test (cell units): a segment that only touches a land
+#: cell's edge or corner is blocked, whatever the rounding.
+TOUCH_MARGIN = 1e-9
+
+#: Steps of the midpoint rule over an edge's crossing in a time-varying current (of the departure's crossing time).
+CROSSING_STEPS = 4
+
+#: Most steps of a crossing (a current that slows the vessel 64-fold along an edge makes it impassable).
+MAX_CROSSING_STEPS = 256
+
+#: Most entries of the table of edge crossing times a steady current shared by every copy gets (8 bytes each).
+TABLE_BUDGET_ENTRIES = 1 << 22
+
+#: Bytes of current samples held at once by :func:`reach_partition` (copies are processed in chunks under it).
+SAMPLE_BUDGET_BYTES = 1 << 28
+
+
+@dataclass(frozen=True)
+class ReachConfig:
+    """How the travel-time graph is built.
+
+    Attributes:
+        stencil_radius: R, the stencil's reach in cells (≥ 1): the offsets with max(|i|, |j|) ≤ R and
+            gcd(|i|, |j|) = 1; None: max(4, round(√(N/2.5))) for a grid N cells wide (converges as N grows).
+        time_step: Δt of the current's samples on the grid, s (> 0); None: a 32nd of the current's
+            ``period`` or ``time_scale`` when it has one, else a 64th of the time to cross the region at U.
+        horizon: time after t₀ the first samples cover, s (> 0); None: the time to cross the region at U.
+        max_doublings: times the horizon is doubled for arrivals past it before the last sample is held.
+        steady: whether the current is steady (sampled once); None: the current's ``is_steady`` if it has
+            one, else its ``mean_is_present`` (steady uniform currents), else False.
+    """
+
+    stencil_radius: int | None = None
+    time_step: float | None = None
+    horizon: float | None = None
+    max_doublings: int = 12
+    steady: bool | None = None
+
+    def __post_init__(self) -> None:
+        check_fields(self)
+        require(self, self.stencil_radius is None or self.stencil_radius >= 1, "stencil_radius", "None or ≥ 1")
+        require(self, self.time_step is None or self.time_step > 0, "time_step", "None or > 0 s")
+        require(self, self.horizon is None or self.horizon > 0, "horizon", "None or > 0 s")
+        require(self, self.max_doublings >= 0, "max_doublings", "≥ 0")
+
+    def radius(self, grid: Grid) -> int:
+        """R for ``grid``: the configured one, or max(4, round(√(N/2.5))) with N = max(cells_x, cells_y)."""
+        if self.stencil_radius is not None:
+            return self.stencil_radius
+        return max(4, round(math.sqrt(max(grid.cells_x, grid.cells_y) / 2.5)))
+
+
+@dataclass(frozen=True)
+class GridFlow:
+    """A current sampled on the grid nodes, w(q_c, t_start + kΔt) for k = 0..K−1.
+
+    Between samples w is linear in time; past the last one it is held (K = 1: a steady current). Between nodes
+    it is bilinear.
+
+    Attributes:
+        velocity: (K, C, 2) m/s at the grid points (``Grid.points`` order).
+        t_start: time of the first sample, s.
+        time_step: Δt between samples, s (> 0; unused when K = 1).
+    """
+
+    velocity: FloatArray
+    t_start: float = 0.0
+    time_step: float = 1.0
+
+    def __post_init__(self) -> None:
+        velocity = np.ascontiguousarray(self.velocity, dtype=np.float64)
+        if velocity.ndim != 3 or velocity.shape[-1] != 2 or velocity.shape[0] < 1:
+            raise ValueError(f"GridFlow.velocity must have shape (K ≥ 1, C, 2) in m/s, got {velocity.shape}")
+        if not np.all(np.isfinite(velocity)):
+            raise ValueError("GridFlow.velocity must be finite (m/s)")
+        if not (math.isfinite(self.t_start) and math.isfinite(self.time_step) and self.time_step > 0):
+            raise ValueError(f"GridFlow needs a finite t_start and time_step > 0, got {self.t_start}, {self.time_step}")
+        object.__setattr__(self, "velocity", velocity)
+
+    @property
+    def steady(self) -> bool:
+        return self.velocity.shape[0] == 1
+
+
+class VelocityField(Protocol):
+    """A current as :mod:`flowcov_env.currents` has them: w at ``points`` (*batch, P, 2) m at time(s) ``t``."""
+
+    def velocity(self, state: FloatArray, points: FloatArray, t: FloatArray | float) -> FloatArray: ...
+
+
+#: A flow as the functions here take it: sampled, a current, or a callable ``f(points (P, 2) m, t s) -> (P, 2) m/s``.
+Flow = GridFlow | VelocityField | Callable[[FloatArray, float], FloatArray]
+
+
+def stencil_offsets(radius: int) -> IntArray:
+    """The stencil (E, 2): every (i, j) ≠ 0 with max(|i|, |j|) ≤ R and gcd(|i|, |j|) = 1, by angle."""
+    offsets = [
+        (i, j)
+        for i in range(-radius, radius + 1)
+        for j in range(-radius, radius + 1)
+        if (i, j) != (0, 0) and math.gcd(abs(i), abs(j)) == 1
+    ]
+    offsets.sort(key=lambda o: math.atan2(o[1], o[0]))
+    return np.array(offsets, dtype=np.int64)
+
+
+def sample_flow(
+    grid: Grid,
+    current: VelocityField | Callable[[FloatArray, float], FloatArray],
+    current_state: FloatArray,
+    t_start: float,
+    horizon: float,
+    time_step: float,
+    steady: bool = False,
+) -> GridFlow:
+    """A current sampled on ``grid`` at t_start + kΔt, k = 0..⌈horizon/Δt⌉ (once when ``steady``).
+
+    ``current`` has ``velocity(state, points (P, 2), t) -> (P, 2)`` (a :class:`~flowcov_env.currents.CurrentField`)
+    or is a callable ``f(points, t)``.
+    """
+    samples = _sample_copies(
+        grid,
+        current,
+        np.asarray(current_state, dtype=np.float64)[None],
+        np.array([t_start]),
+        horizon,
+        time_step,
+        steady,
+    )
+    return GridFlow(samples[0], float(t_start), float(time_step))
+
+
+def reach_times(
+    grid: Grid,
+    sources: FloatArray,
+    speed: float,
+    flow: Flow,
+    t0: float = 0.0,
+    land: BoolArray | None = None,
+    *,
+    current_state: FloatArray | None = None,
+    config: ReachConfig | None = None,
+    parallel: bool = True,
+) -> FloatArray:
+    """Each vessel's least travel time T (s) to every grid point, (n, C), +inf where it cannot get.
+
+    Zermelo's problem on the grid graph (module docstring): departure at ``t0`` from ``sources`` (n, 2) m at
+    through-water speed ``speed`` U; one Dijkstra pass per vessel. ``flow`` is a :class:`GridFlow`, a current
+    with ``velocity(state, points, t)`` (its state ``current_state``, none by default) or a callable
+    ``f(points (P, 2), t) -> (P, 2)``; ``land`` is a (C,) or (cells_y, cells_x) mask of land points.
+    """
+    config = ReachConfig() if config is None else config
+    sources = _check_points(sources, "sources")
+    _require_speed(speed)
+    graph = _Graph.build(grid, land, config.radius(grid))
+    n = sources.shape[0]
+    times = np.full((n, grid.n_cells), np.inf)
+    if n == 0:
+        return times
+    owner = np.full((n, grid.n_cells), -1, dtype=np.int64)
+    t_arr = np.array([float(t0)])
+
+    def run(samples: FloatArray, t_start: FloatArray, dt: float, hold: bool, copies: IntArray) -> IntArray:
+        status = np.zeros(n, dtype=np.int64)
+        kernel = _per_source_parallel if parallel else _per_source
+        kernel(
+            samples[0],
+            float(t_start[0]),
+            dt,
+            hold,
+            float(t0),
+            float(speed),
+            graph.arguments(),
+            graph.table(samples, float(speed), n),
+            sources,
+            times,
+            owner,
+            status,
+        )
+        return np.array([int(status.max())])
+
+    _with_samples(grid, flow, current_state, t_arr, float(speed), config, run)
+    return times
+
+
+def reach_partition(
+    grid: Grid,
+    positions: FloatArray,
+    density: FloatArray,
+    speed: float,
+    current: Flow,
+    current_state: FloatArray | None,
+    t: float | FloatArray,
+    land: BoolArray | None = None,
+    config: ReachConfig | None = None,
+    parallel: bool = True,
+) -> CellStatistics:
+    """The travel-time partition of B copies and its statistics, cost f = (U·T)² (docs/model.md §4).
+
+    One multi-source Dijkstra pass per copy labels every grid point with the vessel that arrives first (least
+    T through the flow, module docstring); masses, centroids and cell costs are the sums of
+    :func:`flowcov_env.partition.cell_statistics` over that labelling, and points no vessel reaches have label
+    −1 with their mass in ``unreachable_mass``.
+
+    Args:
+        grid: the quadrature grid.
+        positions: (B, n, 2) vessel positions, m.
+        density: (B, C) the true φ, or (B, n, C) one estimate per vessel (then ``unreachable_mass`` is 0).
+        speed: U, the through-water speed, m/s.
+        current: a current with ``velocity(state, points, t)``, a :class:`GridFlow` (shared by the copies) or a
+            callable ``f(points, t)``; ``current_state`` (B, k) its state (None: no state).
+        t: departure time(s), scalar or (B,), s.
+        land: (C,) or (cells_y, cells_x) mask of land points, shared by the copies.
+        config: the graph (:class:`ReachConfig`).
+        parallel: spread the copies over the cores.
+    """
+    config = ReachConfig() if config is None else config
+    positions = np.asarray(positions, dtype=np.float64)
+    if positions.ndim != 3 or positions.shape[-1] != 2:
+        raise ValueError(f"positions must have shape (B, n, 2) in m, got {positions.shape}")
+    if not np.all(np.isfinite(positions)):
+        raise ValueError("positions must be finite (m); got NaN or inf")
+    _require_speed(speed)
+    batch, n = positions.shape[:2]
+    t_arr = np.broadcast_to(np.asarray(t, dtype=np.float64), (batch,)).copy()
+    if not np.all(np.isfinite(t_arr)):
+        raise ValueError(f"t must be finite (s), got {t}")
+    graph = _Graph.build(grid, land, config.radius(grid))
+    times = np.full((batch, grid.n_cells), np.inf)
+    owner = np.full((batch, grid.n_cells), -1, dtype=np.int64)
+
+    def run(samples: FloatArray, t_start: FloatArray, dt: float, hold: bool, copies: IntArray) -> IntArray:
+        status = np.zeros(copies.size, dtype=np.int64)
+        sub_times, sub_owner = times[copies], owner[copies]
+        kernel = _first_arrival_parallel if parallel else _first_arrival
+        flow_of = np.arange(copies.size) if samples.shape[0] > 1 else np.zeros(copies.size, dtype=np.int64)
+        kernel(
+            samples,
+            flow_of,
+            t_start,
+            dt,
+            hold,
+            t_arr[copies],
+            float(speed),
+            graph.arguments(),
+            graph.table(samples, float(speed), copies.size),
+            positions[copies],
+            sub_times,
+            sub_owner,
+            status,
+        )
+        times[copies], owner[copies] = sub_times, sub_owner
+        return status
+
+    _with_samples(grid, current, current_state, t_arr, float(speed), config, run)
+    return _statistics(owner, times, float(speed), density, grid, positions)
+
+
+def _require_speed(speed: float) -> None:
+    if not (math.isfinite(speed) and speed > 0):
+        raise ValueError(f"speed must be a finite U > 0 m/s, got {speed}")
+
+
+def _check_points(points: FloatArray, name: str) -> FloatArray:
+    points = np.ascontiguousarray(points, dtype=np.float64)
+    if points.ndim != 2 or points.shape[-1] != 2:
+        raise ValueError(f"{name} must have shape (n, 2) in m, got {points.shape}")
+    if not np.all(np.isfinite(points)):
+        raise ValueError(f"{name} must be finite (m); got NaN or inf")
+    return points
+
+
+# ----------------------------------------------------------------------------------------------------- the graph
+
+
+@dataclass(frozen=True)
+class _Graph:
+    """The stencil and the land of one grid, as the kernels take them."""
+
+    nx: int
+    ny: int
+    origin: tuple[float, float]  # position of node (0, 0), m
+    spacing: tuple[float, float]  # hx, hy, m
+    offsets: IntArray  # (E, 2) cells
+    unit: FloatArray  # (E, 2) d̂
+    length: FloatArray  # (E,) ℓ, m
+    land: NDArray[np.uint8]  # (C,)
+    blocked: NDArray[np.uint8]  # (C, E), or (1, E) zeros without land
+    has_land: bool
+    radius: float
+
+    @staticmethod
+    def build(grid: Grid, land: BoolArray | None, radius: int) -> _Graph:
+        x_min, x_max, y_min, y_max = grid.region
+        hx, hy = (x_max - x_min) / grid.cells_x, (y_max - y_min) / grid.cells_y
+        offsets = stencil_offsets(radius)
+        metres = offsets * np.array([hx, hy])
+        length = np.hypot(metres[:, 0], metres[:, 1])
+        if land is None:
+            mask = np.zeros(grid.n_cells, dtype=np.uint8)
+        else:
+            land = np.asarray(land)
+            if land.shape not in ((grid.n_cells,), (grid.cells_y, grid.cells_x)) or land.dtype != np.bool_:
+                raise ValueError(f"land must be a boolean mask of shape (C,) or (cells_y, cells_x), got {land.shape}")
+            mask = land.reshape(-1).astype(np.uint8)
+        has_land = bool(mask.any())
+        if has_land:
+            pointer, touched = _touched_cells(offsets)
+            blocked = _blocked_edges(mask, grid.cells_x, grid.cells_y, offsets, pointer, touched)
+        else:
+            blocked = np.zeros((1, offsets.shape[0]), dtype=np.uint8)
+        return _Graph(
+            grid.cells_x,
+            grid.cells_y,
+            (x_min + 0.5 * hx, y_min + 0.5 * hy),
+            (hx, hy),
+            offsets,
+            metres / length[:, None],
+            length,
+            mask,
+            blocked,
+            has_land,
+            float(radius),
+        )
+
+    def table(self, samples: FloatArray, speed: float, passes: int) -> FloatArray:
+        """The (C, E) edge crossing times when ``passes`` ≥ 2 Dijkstra passes see one steady current (``samples``
+        (1, 1, C, 2)) and the table fits ``TABLE_BUDGET_ENTRIES``, else an empty (0, 0) array (the kernels then
+        time the edges as they go: one pass times each edge at most once anyway).
+        """
+        n_entries = self.nx * self.ny * self.offsets.shape[0]
+        if passes < 2 or samples.shape[:2] != (1, 1) or n_entries > TABLE_BUDGET_ENTRIES:
+            return np.empty((0, 0))
+        return _edge_table(samples[0], speed, self.arguments())
+
+    def arguments(self) -> tuple[Any, ...]:
+        return (
+            self.nx,
+            self.ny,
+            self.origin[0],
+            self.origin[1],
+            self.spacing[0],
+            self.spacing[1],
+            self.offsets,
+            self.unit,
+            self.length,
+            self.land,
+            self.blocked,
+            self.has_land,
+            self.radius,
+        )
+
+
+def _touched_cells(offsets: IntArray) -> tuple[IntArray, IntArray]:
+    """Per offset, the cells (relative, endpoints included) whose closed squares its segment touches (CSR)."""
+    pointer, cells = [0], []
+    for i, j in offsets:
+        for a in range(min(0, i) - 1, max(0, i) + 2):
+            for b in range(min(0, j) - 1, max(0, j) + 2):
+                if _segment_meets_square(0.0, 0.0, float(i), float(j), float(a), float(b), 0.5 + TOUCH_MARGIN):
+                    cells.append((a, b))
+        pointer.append(len(cells))
+    return np.array(pointer, dtype=np.int64), np.array(cells, dtype=np.int64).reshape(-1, 2)
+
+
+@njit(inline="always")
+def _segment_meets_square(x0, y0, x1, y1, cx, cy, half):
+    """Whether the segment (x0, y0)–(x1, y1) meets the closed square of centre (cx, cy) and half-side ``half``
+    (Liang–Barsky clipping of the segment's parameter to the square's two slabs).
+    """
+    low, high = 0.0, 1.0
+    for axis in range(2):
+        start = x0 if axis == 0 else y0
+        delta = (x1 - x0) if axis == 0 else (y1 - y0)
+        centre = cx if axis == 0 else cy
+        if delta == 0.0:
+            if abs(start - centre) > half:
+                return False
+            continue
+        t_a = (centre - half - start) / delta
+        t_b = (centre + half - start) / delta
+        if t_a > t_b:
+            t_a, t_b = t_b, t_a
+        low = max(low, t_a)
+        high = min(high, t_b)
+        if low > high:
+            return False
+    return True
+
+
+@njit
+def _blocked_edges(land, nx, ny, offsets, pointer, touched):
+    """(C, E): 1 where the edge from a node along an offset touches a land cell (or ends off the grid)."""
+    n_edges = offsets.shape[0]
+    blocked = np.zeros((nx * ny, n_edges), dtype=np.uint8)
+    for c in range(nx * ny):
+        ix, iy = c % nx, c // nx
+        for e in range(n_edges):
+            jx, jy = ix + offsets[e, 0], iy + offsets[e, 1]
+            if jx < 0 or jx >= nx or jy < 0 or jy >= ny:
+                blocked[c, e] = 1
+                continue
+            for k in range(pointer[e], pointer[e + 1]):
+                ax, ay = ix + touched[k, 0], iy + touched[k, 1]
+                if 0 <= ax < nx and 0 <= ay < ny and land[ay * nx + ax]:
+                    blocked[c, e] = 1
+                    break
+    return blocked
+
+
+@njit(inline="always")
+def _segment_clear(x0, y0, x1, y1, land, nx, ny):
+    """Whether the segment (cell units) touches no land cell's closed square."""
+    a_lo = max(0, int(math.floor(min(x0, x1))) - 1)
+    a_hi = min(nx - 1, int(math.ceil(max(x0, x1))) + 1)
+    b_lo = max(0, int(math.floor(min(y0, y1))) - 1)
+    b_hi = min(ny - 1, int(math.ceil(max(y0, y1))) + 1)
+    for b in range(b_lo, b_hi + 1):
+        for a in range(a_lo, a_hi + 1):
+            if land[b * nx + a] and _segment_meets_square(x0, y0, x1, y1, a, b, 0.5 + TOUCH_MARGIN):
+                return False
+    return True
+
+
+# --------------------------------------------------------------------------------------------------- the kernels
+
+
+@njit(inline="always")
+def _bilinear(samples, k, gx, gy, nx, ny):
+    """The current of sample ``k`` at (gx, gy), cell units from node (0, 0): bilinear, clamped to the nodes."""
+    gx = min(max(gx, 0.0), nx - 1.0)
+    gy = min(max(gy, 0.0), ny - 1.0)
+    ix = min(int(gx), nx - 2)
+    iy = min(int(gy), ny - 2)
+    fx = gx - ix
+    fy = gy - iy
+    c00 = iy * nx + ix
+    c01 = c00 + nx
+    w00, w10, w01, w11 = (1.0 - fx) * (1.0 - fy), fx * (1.0 - fy), (1.0 - fx) * fy, fx * fy
+    wx = (
+        w00 * samples[k, c00, 0]
+        + w10 * samples[k, c00 + 1, 0]
+        + w01 * samples[k, c01, 0]
+        + w11 * samples[k, c01 + 1, 0]
+    )
+    wy = (
+        w00 * samples[k, c00, 1]
+        + w10 * samples[k, c00 + 1, 1]
+        + w01 * samples[k, c01, 1]
+        + w11 * samples[k, c01 + 1, 1]
+    )
+    return wx, wy
+
+
+@njit(inline="always")
+def _current(samples, k, a, gx, gy, nx, ny):
+    """The current at (gx, gy) between samples k and k + 1 (fraction ``a`` of the way)."""
+    wx, wy = _bilinear(samples, k, gx, gy, nx, ny)
+    if a > 0.0:
+        vx, vy = _bilinear(samples, k + 1, gx, gy, nx, ny)
+        wx += a * (vx - wx)
+        wy += a * (vy - wy)
+    return wx, wy
+
+
+@njit(inline="always")
+def _sample_index(time, t_start, dt, n_samples):
+    """(k, a) with time = t_start + (k + a)Δt, 0 ≤ a < 1, held at the last sample; k = −1 past it."""
+    if n_samples == 1:
+        return 0, 0.0
+    tau = (time - t_start) / dt
+    if tau <= 0.0:
+        return 0, 0.0
+    k = int(math.floor(tau))
+    if k >= n_samples - 1:
+        return -1, 0.0
+    return k, tau - k
+
+
+@njit(inline="always")
+def _ground_speed(wx, wy, ux, uy, u2):
+    """The ground speed s = w·d̂ + √(U² − (w × d̂)²) along d̂ = (ux, uy) at through-water speed U (u2 = U²);
+    −1 where no heading holds the track (U² < (w × d̂)²).
+    """
+    across = wx * uy - wy * ux
+    disc = u2 - across * across
+    if disc < 0.0:
+        return -1.0
+    return wx * ux + wy * uy + math.sqrt(disc)
+
+
+@njit(inline="always")
+def _crossing(samples, t_start, dt, hold, departure, mx, my, nx, ny, ux, uy, u2, length):
+    """Time to cross a straight segment of ``length`` m along d̂ = (ux, uy) holding the track, w at its midpoint
+    (mx, my) (cell units): ℓ/s in a steady current (the closed form :func:`~flowcov_env.partition.metric.travel_time`
+    of the segment), else ∫ s dt = ℓ by the midpoint rule over CROSSING_STEPS steps of the departure's ℓ/(4s).
+    +inf where the track cannot be held (s ≤ 0), −1 past the last sample (``hold`` False).
+    """
+    n_samples = samples.shape[0]
+    k, a = _sample_index(departure, t_start, dt, n_samples)
+    if k < 0:
+        if not hold:
+            return -1.0
+        k, a = n_samples - 1, 0.0
+    wx, wy = _current(samples, k, a, mx, my, nx, ny)
+    ground = _ground_speed(wx, wy, ux, uy, u2)
+    if ground <= 0.0:
+        return np.inf
+    if n_samples == 1:
+        return length / ground
+    step = length / (ground * CROSSING_STEPS)
+    covered = 0.0
+    elapsed = 0.0
+    for _ in range(MAX_CROSSING_STEPS):
+        k, a = _sample_index(departure + elapsed + 0.5 * step, t_start, dt, n_samples)
+        if k < 0:
+            if not hold:
+                return -1.0
+            k, a = n_samples - 1, 0.0
+        wx, wy = _current(samples, k, a, mx, my, nx, ny)
+        ground = _ground_speed(wx, wy, ux, uy, u2)
+        if ground <= 0.0:
+            return np.inf
+        if covered + ground * step >= length:
+            return elapsed + (length - covered) / ground
+        covered += ground * step
+        elapsed += step
+    return np.inf
+
+
+@njit(inline="always")
+def _sift_up(heap, where, key, i):
+    node = heap[i]
+    value = key[node]
+    while i > 0:
+        parent = (i - 1) >> 1
+        other = heap[parent]
+        if key[other] <= value:
+            break
+        heap[i] = other
+        where[other] = i
+        i = parent
+    heap[i] = node
+    where[node] = i
+
+
+@njit(inline="always")
+def _sift_down(heap, where, key, i, size):
+    node = heap[i]
+    value = key[node]
+    while True:
+        child = 2 * i + 1
+        if child >= size:
+            break
+        if child + 1 < size and key[heap[child + 1]] < key[heap[child]]:
+            child += 1
+        other = heap[child]
+        if key[other] >= value:
+            break
+        heap[i] = other
+        where[other] = i
+        i = child
+    heap[i] = node
+    where[node] = i
+
+
+@njit
+def _dijkstra(samples, t_start, dt, hold, t0, speed, graph, table, sources, source_ids, times, owner, heap, where):
+    """Least travel times (s after t0) from ``sources`` (m, 2) m to every node, and the source that attains it.
+
+    Seeds: the water nodes within ``radius`` cells of a source (with an open segment), the segment timed by
+    :func:`_crossing`. Then Dijkstra on an indexed binary heap (``where``: −1 never queued, −2 settled, else the
+    heap slot), each edge timed by :func:`_crossing` from its departure time, or read from ``table`` (C, E) when
+    that is not empty (a steady current: :func:`_edge_table`).
+    ``graph`` is :meth:`_Graph.arguments`. Returns 1 when a crossing goes past the last current sample
+    (``hold`` False), else 0.
+    """
+    nx, ny, origin_x, origin_y, hx, hy, offsets, unit, length, land, blocked, has_land, radius = graph
+    n_cells = nx * ny
+    n_samples = samples.shape[0]
+    t_last = t_start + (n_samples - 1) * dt
+    u2 = speed * speed
+    for c in range(n_cells):
+        times[c] = np.inf
+        owner[c] = -1
+        where[c] = -1
+    size = 0
+    if n_samples > 1 and t0 > t_last and not hold:
+        return 1
+    for s in range(sources.shape[0]):
+        px = (sources[s, 0] - origin_x) / hx
+        py = (sources[s, 1] - origin_y) / hy
+        for iy in range(max(0, int(math.ceil(py - radius))), min(ny - 1, int(math.floor(py + radius))) + 1):
+            for ix in range(max(0, int(math.ceil(px - radius))), min(nx - 1, int(math.floor(px + radius))) + 1):
+                gx, gy = ix - px, iy - py
+                if gx * gx + gy * gy > radius * radius:
+                    continue
+                c = iy * nx + ix
+                if land[c]:
+                    continue
+                if has_land and not _segment_clear(px, py, float(ix), float(iy), land, nx, ny):
+                    continue
+                dx, dy = gx * hx, gy * hy
+                distance = math.sqrt(dx * dx + dy * dy)
+                if distance == 0.0:
+                    tau = 0.0
+                else:
+                    tau = _crossing(samples, t_start, dt, hold, t0, 0.5 * (px + ix), 0.5 * (py + iy), nx, ny,
+                                    dx / distance, dy / distance, u2, distance)  # fmt: skip
+                    if tau < 0.0:
+                        return 1
+                    if tau == np.inf:
+                        continue
+                if tau < times[c]:
+                    times[c] = tau
+                    owner[c] = source_ids[s]
+                    if where[c] == -1:
+                        heap[size] = c
+                        size += 1
+                        _sift_up(heap, where, times, size - 1)
+                    else:
+                        _sift_up(heap, where, times, where[c])
+    n_edges = offsets.shape[0]
+    tabled = table.shape[0] > 0
+    while size > 0:
+        u = heap[0]
+        size -= 1
+        if size > 0:
+            heap[0] = heap[size]
+            where[heap[0]] = 0
+            _sift_down(heap, where, times, 0, size)
+        where[u] = -2
+        tau_u = times[u]
+        departure = t0 + tau_u
+        if n_samples > 1 and departure > t_last and not hold:
+            return 1
+        ix, iy = u % nx, u // nx
+        for e in range(n_edges):
+            if tabled:
+                crossing = table[u, e]
+                if crossing == np.inf:  # off the grid, over land or against the current
+                    continue
+                v = u + offsets[e, 1] * nx + offsets[e, 0]
+                if where[v] == -2:
+                    continue
+            else:
+                jx, jy = ix + offsets[e, 0], iy + offsets[e, 1]
+                if jx < 0 or jx >= nx or jy < 0 or jy >= ny:
+                    continue
+                v = jy * nx + jx
+                if where[v] == -2:
+                    continue
+                if has_land and blocked[u, e]:
+                    continue
+                crossing = _crossing(samples, t_start, dt, hold, departure, 0.5 * (ix + jx), 0.5 * (iy + jy), nx,
+                                     ny, unit[e, 0], unit[e, 1], u2, length[e])  # fmt: skip
+                if crossing < 0.0:
+                    return 1
+                if crossing == np.inf:
+                    continue
+            tau_v = tau_u + crossing
+            if tau_v < times[v]:
+                times[v] = tau_v
+                owner[v] = owner[u]
+                if where[v] == -1:
+                    heap[size] = v
+                    size += 1
+                    _sift_up(heap, where, times, size - 1)
+                else:
+                    _sift_up(heap, where, times, where[v])
+    return 0
+
+
+@njit
+def _edge_table(samples, speed, graph):
+    """(C, E) crossing time of every edge in the steady current ``samples`` (1, C, 2); +inf off the grid, over land
+    or where the track cannot be held. The same arithmetic as :func:`_dijkstra` without a table.
+    """
+    nx, ny, origin_x, origin_y, hx, hy, offsets, unit, length, land, blocked, has_land, radius = graph
+    n_edges = offsets.shape[0]
+    table = np.full((nx * ny, n_edges), np.inf)
+    u2 = speed * speed
+    for u in range(nx * ny):
+        ix, iy = u % nx, u // nx
+        for e in range(n_edges):
+            jx, jy = ix + offsets[e, 0], iy + offsets[e, 1]
+            if jx < 0 or jx >= nx or jy < 0 or jy >= ny or (has_land and blocked[u, e]):
+                continue
+            table[u, e] = _crossing(samples, 0.0, 1.0, True, 0.0, 0.5 * (ix + jx), 0.5 * (iy + jy), nx, ny,
+                                    unit[e, 0], unit[e, 1], u2, length[e])  # fmt: skip
+    return table
+
+
+@njit
+def _first_arrival_one(
+    b, samples, flow_of, t_start, dt, hold, t0, speed, graph, table, positions, times, owner, status
+):
+    n_cells = times.shape[1]
+    heap = np.empty(n_cells, dtype=np.int64)
+    where = np.empty(n_cells, dtype=np.int64)
+    ids = np.arange(positions.shape[1])
+    f = flow_of[b]
+    status[b] = _dijkstra(
+        samples[f], t_start[f], dt, hold, t0[b], speed, graph, table, positions[b], ids, times[b], owner[b], heap, where
+    )
+
+
+@njit
+def _first_arrival(samples, flow_of, t_start, dt, hold, t0, speed, graph, table, positions, times, owner, status):
+    """The multi-source pass of every copy b: ``times[b]`` (s after t0[b]) and ``owner[b]`` (−1: unreached).
+
+    Copy b reads the samples (F, K, C, 2) ``samples[flow_of[b]]`` taken from ``t_start[flow_of[b]]``.
+    """
+    for b in range(positions.shape[0]):
+        _first_arrival_one(
+            b, samples, flow_of, t_start, dt, hold, t0, speed, graph, table, positions, times, owner, status
+        )
+
+
+@njit(parallel=True)
+def _first_arrival_parallel(
+    samples, flow_of, t_start, dt, hold, t0, speed, graph, table, positions, times, owner, status
+):
+    """:func:`_first_arrival` with the copies spread over the cores (the same arithmetic per copy)."""
+    for b in prange(positions.shape[0]):
+        _first_arrival_one(
+            b, samples, flow_of, t_start, dt, hold, t0, speed, graph, table, positions, times, owner, status
+        )
+
+
+@njit
+def _per_source_one(i, samples, t_start, dt, hold, t0, speed, graph, table, sources, times, owner, status):
+    n_cells = times.shape[1]
+    heap = np.empty(n_cells, dtype=np.int64)
+    where = np.empty(n_cells, dtype=np.int64)
+    ids = np.full(1, i, dtype=np.int64)
+    status[i] = _dijkstra(
+        samples, t_start, dt, hold, t0, speed, graph, table, sources[i : i + 1], ids, times[i], owner[i], heap, where
+    )
+
+
+@njit
+def _per_source(samples, t_start, dt, hold, t0, speed, graph, table, sources, times, owner, status):
+    """One single-source pass per vessel: ``times[i]`` (s after t0) from ``sources[i]``; ``samples`` (K, C, 2)."""
+    for i in range(sources.shape[0]):
+        _per_source_one(i, samples, t_start, dt, hold, t0, speed, graph, table, sources, times, owner, status)
+
+
+@njit(parallel=True)
+def _per_source_parallel(samples, t_start, dt, hold, t0, speed, graph, table, sources, times, owner, status):
+    """:func:`_per_source` with the vessels spread over the cores."""
+    for i in prange(sources.shape[0]):
+        _per_source_one(i, samples, t_start, dt, hold, t0, speed, graph, table, sources, times, owner, status)
+
+
+# ------------------------------------------------------------------------------------------ samples of the current
+
+
+def _is_steady(flow: Any, config: ReachConfig) -> bool:
+    if config.steady is not None:
+        return config.steady
+    if hasattr(flow, "is_steady"):
+        steady = flow.is_steady
+        return bool(steady() if callable(steady) else steady)
+    return bool(getattr(flow, "mean_is_present", False))
+
+
+def _crossing_time(grid: Grid, speed: float) -> float:
+    x_min, x_max, y_min, y_max = grid.region
+    return math.hypot(x_max - x_min, y_max - y_min) / speed
+
+
+def _time_step(flow: Any, grid: Grid, speed: float, config: ReachConfig) -> float:
+    if config.time_step is not None:
+        return config.time_step
+    for name in ("period", "time_scale"):
+        scale = getattr(flow, name, None)
+        if isinstance(scale, (int, float)) and not isinstance(scale, bool) and math.isfinite(scale) and scale > 0:
+            return float(scale) / 32.0
+    return _crossing_time(grid, speed) / 64.0
+
+
+def _velocity(flow: Any, state: FloatArray, points: FloatArray, t: FloatArray) -> FloatArray:
+    """The current at ``points`` (B, C, 2) at times ``t`` (B,): a current's ``velocity`` or a callable's."""
+    if hasattr(flow, "velocity") and callable(flow.velocity):
+        w = np.asarray(flow.velocity(state, points, t), dtype=np.float64)
+    else:
+        w = np.stack([np.asarray(flow(points[b], float(t[b])), dtype=np.float64) for b in range(points.shape[0])])
+    w = np.broadcast_to(w, points.shape)
+    if not np.all(np.isfinite(w)):
+        raise FloatingPointError("the current's velocity is not finite on the grid")
+    return w
+
+
+def _sample_copies(
+    grid: Grid, flow: Any, state: FloatArray, t_start: FloatArray, horizon: float, time_step: float, steady: bool
+) -> FloatArray:
+    """(F, K, C, 2) samples of w at t_start[f] + kΔt, K = 1 when steady, else ⌈horizon/Δt⌉ + 1."""
+    count = 1 if steady else int(math.ceil(horizon / time_step - 1e-9)) + 1
+    points = np.broadcast_to(grid.points, (t_start.size, grid.n_cells, 2))
+    samples = np.empty((t_start.size, max(count, 1 if steady else 2), grid.n_cells, 2))
+    for k in range(samples.shape[1]):
+        samples[:, k] = _velocity(flow, state, points, t_start + k * time_step)
+    return samples
+
+
+def _with_samples(
+    grid: Grid,
+    flow: Flow,
+    current_state: FloatArray | None,
+    t: FloatArray,
+    speed: float,
+    config: ReachConfig,
+    run: Callable[[FloatArray, FloatArray, float, bool, IntArray], IntArray],
+) -> None:
+    """Sample ``flow`` for the copies departing at ``t`` (B,) and call ``run(samples, t_start, dt, hold, copies)``,
+    again with twice the horizon for the copies it reports past the last sample (status 1).
+    """
+    batch = t.size
+    if isinstance(flow, GridFlow):
+        samples = flow.velocity[None]
+        if samples.shape[2] != grid.n_cells:
+            raise ValueError(f"GridFlow has {samples.shape[2]} points, the grid {grid.n_cells}")
+        run(samples, np.array([flow.t_start]), flow.time_step, True, np.arange(batch))
+        return
+    state = np.zeros((batch, 0)) if current_state is None else np.asarray(current_state, dtype=np.float64)
+    if state.ndim == 1:
+        state = np.broadcast_to(state, (batch,) + state.shape)
+    steady = _is_steady(flow, config)
+    dt = _time_step(flow, grid, speed, config)
+    horizon = config.horizon if config.horizon is not None else _crossing_time(grid, speed)
+    shared = state.shape[-1] == 0 and bool(np.all(t == t[0]))  # every copy sees the same current
+    pending = np.arange(batch)
+    for doubling in range(config.max_doublings + 1):
+        hold = steady or doubling == config.max_doublings
+        count = 1 if steady else int(math.ceil(horizon / dt - 1e-9)) + 1
+        per_copy = count * grid.n_cells * 16
+        chunk = pending.size if shared else max(1, SAMPLE_BUDGET_BYTES // per_copy)
+        again = []
+        for first in range(0, pending.size, chunk):
+            copies = pending[first : first + chunk]
+            if shared:
+                samples = _sample_copies(grid, flow, state[:1], t[:1], horizon, dt, steady)
+                t_start = t[:1].copy()
+            else:
+                samples = _sample_copies(grid, flow, state[copies], t[copies], horizon, dt, steady)
+                t_start = t[copies].copy()
+            status = run(samples, t_start, dt, hold, copies)
+            again.append(copies[np.asarray(status) != 0])
+        pending = np.concatenate(again) if again else pending[:0]
+        if not pending.size:
+            return
+        horizon *= 2.0
+
+
+# ------------------------------------------------------------------------------------------------ the statistics
+
+
+def _statistics(
+    owner: IntArray, times: FloatArray, speed: float, density: FloatArray, grid: Grid, positions: FloatArray
+) -> CellStatistics:
+    """Masses, centroids and costs (U·T)² of the cells ``owner`` (B, C) draws, as ``cell_statistics`` sums them."""
+    batch, n = positions.shape[:2]
+    density = np.asarray(density, dtype=np.float64)
+    per_vessel = density.ndim == 3
+    if density.shape not in ((batch, grid.n_cells), (batch, n, grid.n_cells)):
+        raise ValueError(f"density must have shape (B, C) or (B, n, C), got {density.shape}")
+    reachable = owner >= 0
+    safe = np.where(reachable, owner, 0)
+    if per_vessel:
+        weight = np.take_along_axis(density, safe[:, None, :], axis=1)[:, 0, :]
+    else:
+        weight = density
+    weight = np.where(reachable, weight, 0.0) * grid.cell_area
+    cost = np.where(reachable, (speed * np.where(reachable, times, 0.0)) ** 2, 0.0)
+    index = (safe + n * np.arange(batch)[:, None]).ravel()
+
+    def per_cell(values: FloatArray) -> FloatArray:
+        return np.bincount(index, weights=values.ravel(), minlength=batch * n).reshape(batch, n)
+
+    points = grid.points
+    masses = per_cell(weight)
+    first = np.stack([per_cell(weight * points[:, 0]), per_cell(weight * points[:, 1])], axis=-1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        centroids = np.where(masses[..., None] > 0.0, first / masses[..., None], positions)
+    if per_vessel:
+        unreachable = np.zeros(batch)
+    else:
+        unreachable = np.where(reachable, 0.0, density).sum(axis=-1) * grid.cell_area
+    return CellStatistics(
+        labels=owner.copy(),
+        masses=masses,
+        centroids=centroids,
+        cell_costs=per_cell(weight * cost),
+        unreachable_mass=unreachable,
+    )
