@@ -38,6 +38,18 @@ __all__ = [
 FAR_BOUND = 4.0
 
 
+@functools.lru_cache(maxsize=64)
+def _feature_bounds(
+    features: tuple[tuple[str, int, float, float], ...],
+) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
+    """Per-entry (low, high) of a layout's ``features`` (name, width, low, high), made once (read-only)."""
+    low = np.concatenate([np.full(width, lo) for _, width, lo, _ in features]).astype(np.float32)
+    high = np.concatenate([np.full(width, hi) for _, width, _, hi in features]).astype(np.float32)
+    low.setflags(write=False)
+    high.setflags(write=False)
+    return low, high
+
+
 @dataclass(frozen=True)
 class ObservationScales:
     """Divisors that map physical quantities into the observation (units in the names).
@@ -97,10 +109,8 @@ class ObservationLayout:
         return (offsets, *self.bounds())
 
     def bounds(self) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
-        """Per-entry low and high of the observation vector (float32)."""
-        low = np.concatenate([np.full(width, lo) for _, width, lo, _ in self.features]).astype(np.float32)
-        high = np.concatenate([np.full(width, hi) for _, width, _, hi in self.features]).astype(np.float32)
-        return low, high
+        """Per-entry low and high of the observation vector (float32, read-only)."""
+        return _feature_bounds(self.features)
 
     @property
     def size(self) -> int:
@@ -176,10 +186,8 @@ class StateLayout:
         return out
 
     def bounds(self) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
-        """Per-entry low and high of the state vector (float32)."""
-        low = np.concatenate([np.full(width, lo) for _, width, lo, _ in self.features]).astype(np.float32)
-        high = np.concatenate([np.full(width, hi) for _, width, _, hi in self.features]).astype(np.float32)
-        return low, high
+        """Per-entry low and high of the state vector (float32, read-only)."""
+        return _feature_bounds(self.features)
 
     def unpack(self, state: FloatArray, scales: ObservationScales) -> dict[str, FloatArray]:
         """Physical quantities from states (..., size): kernel centres in m, weights relative, w in m/s."""

@@ -329,11 +329,17 @@ def _not_ruled_out(size, px, py, centre_x, centre_y, radius_sq, point_list, c):
 
 
 @njit(inline="always")
-def _iterations_needed(candidates, n_cand, lo, hi, slope_tail, n_panels, delta, slack, floor, tolerance, certified):
-    """Fixed-point iterations k after which every certifiable candidate's iterate is within
-    ``tolerance``·max(lo, floor) of its exact time: L^k·(hi − lo) ≤ that, L = hi·rate (module docstring), rate
-    = sup ‖m̃′‖ over the panels from the candidate's lower bound on (``slope_tail``) / (U − W). A candidate
-    whose map does not provably contract there (L ≥ 1, an unbounded band) or needs more than
+def _iterations_needed(
+    candidates, n_cand, lo, hi, upper, lower, slope_tail, n_panels, delta, slack, tolerance, certified
+):
+    """Fixed-point iterations k after which every certifiable candidate's iterate is within ``tolerance``
+    (relative) of its exact time at every point of the tile.
+
+    At a point q the iterates and the exact time T* all lie in [T₀(q)·dn, T₀(q)·up] (the candidate's band
+    factors ``lower``, ``upper``; module docstring), so the start is within (up − dn)/dn of T* relatively, and
+    each iteration shrinks the error by L = hi·rate at least, rate = sup ‖m̃′‖ over the panels from the
+    candidate's lower bound on (``slope_tail``) / (U − W): k is the least with L^k·(up − dn)/dn ≤ tolerance. A
+    candidate whose map does not provably contract there (L ≥ 1, an unbounded band) or needs more than
     ITERATION_BUDGET is marked uncertified: it gets the budget, and its times are then certified point by
     point (:func:`_refine`). Writes ``certified[c]``; returns k.
     """
@@ -343,19 +349,18 @@ def _iterations_needed(candidates, n_cand, lo, hi, slope_tail, n_panels, delta, 
         panel = min(int(lo[i] / delta), n_panels - 1)
         rate = slope_tail[panel] / slack if slack > 0.0 else math.inf
         certified[c] = 0
-        gap = hi[i] - lo[i]
-        target = tolerance * max(lo[i], floor)
-        if gap <= target:
+        gap = (upper[i] - lower[i]) / lower[i] if lower[i] > 0.0 else math.inf
+        if gap <= tolerance:
             certified[c] = 1
             continue
         contraction = hi[i] * rate
         if not contraction < 1.0:
             continue
         k = 0
-        while gap > target and k <= ITERATION_BUDGET:
+        while gap > tolerance and k <= ITERATION_BUDGET:
             gap *= contraction
             k += 1
-        if gap <= target:
+        if gap <= tolerance:
             certified[c] = 1
             needed = max(needed, k)
         else:
@@ -560,7 +565,7 @@ def _partition_one(
         if iterate:
             floor = tile_radius[tile] / speed
             iterations = _iterations_needed(
-                candidates, n_cand, lo, hi, tail, copy_panels, copy_delta, slack, floor, tolerance, certified
+                candidates, n_cand, lo, hi, upper, lower, tail, copy_panels, copy_delta, slack, tolerance, certified
             )
         # the likeliest owner's final time everywhere
         owner = candidates[likeliest]
