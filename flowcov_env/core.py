@@ -34,6 +34,7 @@ from numpy.typing import NDArray
 
 from flowcov_env._numba import HAVE_NUMBA
 from flowcov_env.caching import TimeCache
+from flowcov_env.currents import ConstantCurrent, CurrentField, DoubleGyre, LambOseenVortex, ShearFlow
 from flowcov_env.density import mixture_density, mixture_density_kernel, mixture_density_parallel
 from flowcov_env.observation import (
     ObservationLayout,
@@ -42,7 +43,8 @@ from flowcov_env.observation import (
     build_observations,
     build_observations_compiled,
 )
-from flowcov_env.partition import CellStatistics, FastPartition, Grid, partition_statistics
+from flowcov_env.partition import CellStatistics, FastPartition, Grid, MetricConfig, partition_statistics
+from flowcov_env.partition.reach import reach_partition
 from flowcov_env.scenarios import ScenarioConfig
 from flowcov_env.validation import FieldValueError
 from flowcov_env.vessel import (
@@ -146,7 +148,7 @@ class StepModel:
                 "metric.kind",
             )
         fast = None
-        if use:
+        if use and config.metric.kind != "reach":  # the travel-time partition has its own kernels, nothing to build
             fast = FastPartition(grid, config.n_vessels, config.metric, config.current, self.speed_bound, cache=cache)
         set_(self, "fast_partition", fast)
         spatial = not config.current.is_uniform and use
@@ -422,10 +424,17 @@ def partition(
 ) -> CellStatistics:
     """Labels, masses, centroids, cell costs of B copies (positions (B, n, 2) m, density (B, C), t (B,)).
 
+    Metric kind ``"reach"`` runs the travel-time partition (:func:`flowcov_env.partition.reach.reach_partition`)
+    through the current, uniform or spatial: there points no vessel reaches (a current stronger than U upstream)
+    are legitimate, label −1, their mass in ``unreachable_mass``, and H covers the reachable points only.
+
     Raises:
-        FloatingPointError: a point of Q has no finite travel cost (a validated scenario's current never
-            beats U, so every point is reachable: anything else is a numerical failure, not a free cell).
+        FloatingPointError: with the Euclidean or warped metric, a point of Q has no finite travel cost (a
+            validated scenario's current never beats U, so every point is reachable: anything else is a numerical
+            failure, not a free cell).
     """
+    if model.config.metric.kind == "reach":
+        return _reach(model, positions, density_grid, current_state, t, parallel)
     if model.fast_partition is not None:
         stats = model.fast_partition(positions, density_grid, current_state, t, parallel=parallel)
     else:
@@ -436,8 +445,45 @@ def partition(
     return _require_reachable(stats, t)
 
 
-def _require_reachable(stats: CellStatistics, t: FloatArray) -> CellStatistics:
-    """``stats`` unchanged when every grid point has an owner; else a FloatingPointError naming the copy."""
+def _reach(
+    model: StepModel,
+    positions: FloatArray,
+    density_grid: FloatArray,
+    current_state: FloatArray,
+    t: FloatArray,
+    parallel: bool = False,
+) -> CellStatistics:
+    """The travel-time partition of B copies (metric kind ``"reach"``), f = (U·T)², T s through the flow."""
+    config = model.config
+    metric = config.metric
+    return reach_partition(
+        model.grid,
+        positions,
+        density_grid,
+        metric.speed,
+        config.current,
+        current_state,
+        t,
+        config=metric.reach_config(steady=_is_steady(config.current)),
+        parallel=bool(parallel and positions.shape[0] > 1),
+    )
+
+
+def _is_steady(current: CurrentField) -> bool | None:
+    """Whether ``current`` does not change in time (sampled once by the travel-time partition); None: let it say."""
+    if isinstance(current, (ConstantCurrent, LambOseenVortex, ShearFlow)):
+        return True
+    if isinstance(current, DoubleGyre) and current.epsilon == 0.0:
+        return True
+    return None
+
+
+def _require_reachable(stats: CellStatistics, t: FloatArray, metric: MetricConfig | None = None) -> CellStatistics:
+    """``stats`` unchanged when every grid point has an owner, or for metric kind ``"reach"`` (where unreached
+    points are legitimate); else a FloatingPointError naming the copy.
+    """
+    if metric is not None and metric.kind == "reach":
+        return stats
     if np.any(stats.labels < 0):
         b = int(np.flatnonzero((stats.labels < 0).any(axis=-1))[0])
         count = int((stats.labels[b] < 0).sum())
@@ -506,7 +552,7 @@ def costs_without_each(
     reduced = positions[:, None, :, :].repeat(n, axis=1)[:, keep].reshape(batch * n, n - 1, 2)
     repeat = np.repeat(np.arange(batch), n)
     stats = _partition_of(model, n - 1)(reduced, density_grid[repeat], current_state[repeat], t[repeat], parallel)
-    return _require_reachable(stats, t[repeat]).total_cost.reshape(batch, n)
+    return _require_reachable(stats, t[repeat], model.config.metric).total_cost.reshape(batch, n)
 
 
 def _partition_of(model: StepModel, n_vessels: int):
@@ -515,7 +561,12 @@ def _partition_of(model: StepModel, n_vessels: int):
     engine = model.cache.get(key)
     if engine is None:
         config = model.config
-        if model.use_kernels:
+        if config.metric.kind == "reach":
+
+            def engine(positions, density, current_state, t, parallel=False):
+                return _reach(model, positions, density, current_state, t, parallel)
+
+        elif model.use_kernels:
             engine = FastPartition(
                 model.grid, n_vessels, config.metric, config.current, model.speed_bound, cache=model.cache
             )

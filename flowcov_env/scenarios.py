@@ -30,9 +30,13 @@ from flowcov_env.currents import (
     ZUO2016_CURRENT,
     ConstantCurrent,
     CurrentField,
+    DoubleGyre,
     ExponentialCurrent,
     GaussMarkovCurrent,
+    LambOseenVortex,
     RotaryTidalCurrent,
+    ShearFlow,
+    TidalStream,
     ZeroCurrent,
 )
 from flowcov_env.density import DensityConfig
@@ -60,7 +64,18 @@ CURRENT_KINDS: dict[str, type[CurrentField]] = {
     "exponential": ExponentialCurrent,
     "rotary_tidal": RotaryTidalCurrent,
     "gauss_markov": GaussMarkovCurrent,
+    "double_gyre": DoubleGyre,
+    "vortex": LambOseenVortex,
+    "shear": ShearFlow,
+    "tidal_stream": TidalStream,
 }
+
+#: Margin around Q, as a fraction of its width and height, over which a spatial current must be finite (vessels
+#: stray outside Q, and the travel-time partition samples the current on the grid).
+SPATIAL_CHECK_MARGIN = 0.25
+
+#: Points per side of the grid over Q plus the margin on which a spatial current is checked to be finite.
+SPATIAL_CHECK_POINTS = 33
 
 #: Observation extras a scenario may switch on; see the env docstring.
 OBSERVATION_EXTRAS = ("centroid",)
@@ -148,7 +163,10 @@ class ScenarioConfig:
     warped metric also: ``metric.speed`` U above the hull's top speed through the water
     (``vessel.max_surge_speed``, nominal: with ``parameter_spread`` s a vessel may be up to a factor 1 − s
     slower, which is not checked), and U ≤ the current's peak speed over the episode plus the longest trip
-    diameter(Q)/(U − peak) (one refinement); a peak above 0.9·U warns (``UserWarning``). Whatever the metric, the
+    diameter(Q)/(U − peak) (one refinement); a peak above 0.9·U warns (``UserWarning``); and a spatial current
+    (``current.is_uniform`` False: use kind ``"reach"``, or ``"euclidean"``, which ignores the flow). With metric
+    kind ``"reach"``: U above the hull's top speed; a peak ≥ U only warns (the points no vessel reaches are left
+    out of H). A spatial current must be finite on a grid over Q plus a margin. Whatever the metric, the
     current's peak may not exceed ``CURRENT_SPEED_LIMIT`` (10) hull top speeds.
     """
 
@@ -239,8 +257,43 @@ class ScenarioConfig:
             f"a peak of {self.current.max_speed(horizon):.3g} m/s",
         )
         if self.metric.kind == "warped":
+            if not self.current.is_uniform:
+                raise FieldValueError(
+                    f"{self._field_label}metric.kind = 'warped' (the flow-warped partition) needs a spatially "
+                    f"uniform current, its drift D(T); {type(self.current).__name__} varies over Q: use metric kind "
+                    "'reach' (the travel-time partition through the flow), or 'euclidean'",
+                    "metric.kind",
+                )
             horizon = self._check_warped_metric()
+        elif self.metric.kind == "reach":
+            self._check_reach_metric()
+            x_min, x_max, y_min, y_max = self.region
+            horizon = self.episode_duration + math.hypot(x_max - x_min, y_max - y_min) / self.metric.speed
         self._check_current_is_finite(horizon)
+
+    def _check_reach_metric(self) -> None:
+        """Refuse a travel-time metric speed U above the hull's top speed; warn when the current's peak beats U.
+
+        A current faster than U somewhere is legitimate for kind ``"reach"`` (the points upstream of it are
+        unreachable, their mass left out of H), but the vessels can then not hold station everywhere.
+        """
+        speed, top_speed = self.metric.speed, self.vessel.max_surge_speed
+        require(
+            self,
+            speed <= top_speed,
+            "metric.speed",
+            f"≤ the hull's top speed through the water, {top_speed:.3g} m/s (vessel.thrust_max / vessel.d_u, "
+            f"nominal), in m/s",
+            speed,
+        )
+        peak = self.current.max_speed(self.episode_duration)
+        if peak >= speed:
+            warnings.warn(
+                f"{self._field_label}the current's peak speed {peak:.3g} m/s is not below metric.speed U = {speed} "
+                "m/s: the travel-time partition leaves the points no vessel reaches out of H",
+                UserWarning,
+                stacklevel=_outside_caller(),
+            )
 
     def _check_warped_metric(self) -> float:
         """Refuse a metric speed U the hull cannot make or the current beats; warn when ‖w‖ > 0.9·U.
@@ -280,8 +333,31 @@ class ScenarioConfig:
         return horizon
 
     def _check_current_is_finite(self, horizon: float) -> None:
-        """Refuse a current whose w(t) or D(T) is NaN or inf on 0 ≤ t ≤ ``horizon`` s."""
+        """Refuse a current whose w(t) or D(T) is NaN or inf on 0 ≤ t ≤ ``horizon`` s.
+
+        A spatial current (``is_uniform`` False) has neither: its w(q, t) is sampled instead on a
+        ``SPATIAL_CHECK_POINTS``² grid over Q widened by ``SPATIAL_CHECK_MARGIN`` of its size on each side, at 65
+        times over [0, ``horizon``] s.
+        """
         state = self.current.initial_state(np.random.default_rng(0))
+        if not self.current.is_uniform:
+            x_min, x_max, y_min, y_max = self.region
+            dx, dy = SPATIAL_CHECK_MARGIN * (x_max - x_min), SPATIAL_CHECK_MARGIN * (y_max - y_min)
+            xs = np.linspace(x_min - dx, x_max + dx, SPATIAL_CHECK_POINTS)
+            ys = np.linspace(y_min - dy, y_max + dy, SPATIAL_CHECK_POINTS)
+            points = np.stack(np.meshgrid(xs, ys), axis=-1).reshape(-1, 2)
+            finite = math.isfinite(horizon)
+            with np.errstate(all="ignore"):
+                for t in np.linspace(0.0, horizon if finite else 0.0, 65):
+                    finite = finite and bool(np.all(np.isfinite(self.current.velocity(state, points, float(t)))))
+            require(
+                self,
+                finite,
+                "current",
+                f"finite (w(q, t)) over Q plus a margin of {SPATIAL_CHECK_MARGIN:g} of its size and [0, {horizon:.4g}] "
+                "s, the episode and the longest trip",
+            )
+            return
         times = np.linspace(0.0, horizon, 257)
         trips = np.linspace(0.0, max(horizon - self.episode_duration, self.control_period), 65)
         with np.errstate(all="ignore"):
@@ -436,6 +512,38 @@ def _zuo2016() -> ScenarioConfig:
     )
 
 
+def _double_gyre() -> ScenarioConfig:
+    """The default's 60 m × 60 m CyberShip II set-up in a time-periodic double gyre over Q, travel-time partition.
+
+    :class:`~flowcov_env.currents.DoubleGyre` on Q = [0, 60] × [0, 60] m: amplitude A = 0.125 m/s, wall swing
+    ε = 0.1, period 600 s, so the peak speed is A·(H/L)(1 + 2ε) = 0.3 m/s (H/L = 2 on a square). Metric ``"reach"``
+    at U = 1 m/s (below the hull's 1.39 m/s top speed, above the peak: the vessels can hold station anywhere),
+    the current sampled every 20 s (a 30th of the period), 400 decisions of 1 s.
+    """
+    return dataclasses.replace(
+        _default(),
+        name="double_gyre",
+        current=DoubleGyre(amplitude=0.125, epsilon=0.1, period=600.0, region=(0.0, 60.0, 0.0, 60.0)),
+        metric=MetricConfig(kind="reach", speed=1.0, time_step=20.0),
+    )
+
+
+def _vortex() -> ScenarioConfig:
+    """The default's 60 m × 60 m CyberShip II set-up around a steady Lamb–Oseen vortex, travel-time partition.
+
+    :class:`~flowcov_env.currents.LambOseenVortex` at Q's centre (30, 30) m, core radius r_c = 10 m, circulation
+    Γ = 29.5 m²/s (counter-clockwise; peak swirl 0.6382·Γ/(2π r_c) ≈ 0.30 m/s at r ≈ 11.2 m) in a weak background
+    drift (0.05, 0) m/s: a peak of ≈ 0.35 m/s. Metric ``"reach"`` at U = 1 m/s (below the hull's 1.39 m/s top
+    speed, above the peak), the steady field sampled once, 400 decisions of 1 s.
+    """
+    return dataclasses.replace(
+        _default(),
+        name="vortex",
+        current=LambOseenVortex(centre=(30.0, 30.0), circulation=29.5, core_radius=10.0, background=(0.05, 0.0)),
+        metric=MetricConfig(kind="reach", speed=1.0),
+    )
+
+
 #: Named presets. See README "Scenarios" for each one's units and the choices behind ``zuo2016``.
 SCENARIOS = {
     "default": _default,
@@ -443,6 +551,8 @@ SCENARIOS = {
     "zuo2016": _zuo2016,
     "gauss_markov": _gauss_markov,
     "strong_current": _strong_current,
+    "double_gyre": _double_gyre,
+    "vortex": _vortex,
 }
 
 

@@ -66,7 +66,7 @@ BAD_OVERRIDES = [
         "current must be at most 10 × the hull",
     ),
     ("still_water", {"current": {"velocity_xy": (0.5, 0.0)}}, ValueError, "current.velocity_xy"),
-    ("default", {"current": {"kind": "vortex"}}, ValueError, "unknown current kind 'vortex'"),
+    ("default", {"current": {"kind": "whirlpool"}}, ValueError, "unknown current kind 'whirlpool'"),
     ("default", {"current": {"kind": 3}}, TypeError, "current.kind"),
     ("default", {"current": {"speed": 1.0}}, ValueError, "unknown key current.speed"),
     # scenario fields

@@ -76,8 +76,8 @@ def test_unknown_scenario_and_keys():
         parallel_env(n_vessel=3)
     with pytest.raises(ValueError, match=r"unknown key vessel\.mass"):
         parallel_env(vessel={"mass": 3.0})
-    with pytest.raises(ValueError, match="unknown current kind 'vortex'"):
-        parallel_env(current={"kind": "vortex"})
+    with pytest.raises(ValueError, match="unknown current kind 'whirlpool'"):
+        parallel_env(current={"kind": "whirlpool"})
     with pytest.raises(ValueError, match="render_mode"):
         parallel_env(render_mode="ascii")
 

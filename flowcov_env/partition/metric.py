@@ -14,6 +14,10 @@ time-varying w there are two readings (``MetricConfig.travel_time``):
 * ``"frozen"``: the current held at its value w(t) when the vessel decides: the closed form at w(t).
 
 Points a vessel cannot reach (U ≤ ‖w‖ against the flow) cost +inf.
+
+A third kind, ``"reach"``, is not computed here: the travel-time partition through any current, uniform or
+spatial (Zermelo's problem on the grid graph, :func:`flowcov_env.partition.reach.reach_partition`), configured by
+the reach fields of :class:`MetricConfig` (:meth:`MetricConfig.reach_config`).
 """
 
 from __future__ import annotations
@@ -25,10 +29,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from flowcov_env.currents import CurrentField, _expand_time
+from flowcov_env.partition.reach import ReachConfig
 from flowcov_env.validation import check_fields, require
 
 FloatArray = NDArray[np.float64]
-MetricName = Literal["euclidean", "warped"]
+MetricName = Literal["euclidean", "warped", "reach"]
 TravelTimeReading = Literal["exact", "frozen"]
 
 __all__ = ["MetricConfig", "travel_time", "exact_travel_time", "warped_travel_time", "travel_cost"]
@@ -45,24 +50,42 @@ class MetricConfig:
     """Which travel cost partitions Q.
 
     Attributes:
-        kind: ``"euclidean"`` (f = ‖q − p‖², (5)) or ``"warped"`` (f = c′², c′ = U·T, (8)–(10)).
-        speed: U, the through-water speed the metric assumes, m/s (> 0; must beat the current).
+        kind: ``"euclidean"`` (f = ‖q − p‖², (5)), ``"warped"`` (f = c′², c′ = U·T, (8)–(10), a uniform current)
+            or ``"reach"`` (f = (U·T)² with T the least travel time through the flow on the grid graph, any current,
+            uniform or spatial: :mod:`flowcov_env.partition.reach`). With ``"reach"`` points no vessel reaches (a
+            current stronger than U upstream) are legitimate: they have label −1, their mass stays in
+            ``CellStatistics.unreachable_mass`` and H covers the reachable points only.
+        speed: U, the through-water speed the metric assumes, m/s (> 0; must beat the current for ``"warped"``).
         travel_time: ``"exact"`` (the root of U·T = ‖d − D(T)‖ over the trip's actual current) or
             ``"frozen"`` (the current held at its value when the vessel decides); the same for a steady current.
         tolerance: bound of the relative error of an exact travel time T (of the time to cross a partition
             tile at U, where T is shorter), in [1e-9, 1e-2] (the compiled path's panels fit the mean current to
             1e-10·U).
+        stencil_radius: ``"reach"`` only: R, the graph stencil's reach in cells (≥ 1); None: max(4, round(√(N/2.5)))
+            for a grid N cells wide (:class:`~flowcov_env.partition.reach.ReachConfig`).
+        time_step: ``"reach"`` only: Δt between the current's samples on the grid, s (> 0); None: a 32nd of the
+            current's period or time scale, else a 64th of the time to cross Q at U.
     """
 
     kind: MetricName = "euclidean"
     speed: float = 1.0
     travel_time: TravelTimeReading = "exact"
     tolerance: float = 1e-6
+    stencil_radius: int | None = None
+    time_step: float | None = None
 
     def __post_init__(self) -> None:
         check_fields(self)
         require(self, self.speed > 0, "speed", "> 0 m/s")
         require(self, MIN_TOLERANCE <= self.tolerance <= 1e-2, "tolerance", f"in [{MIN_TOLERANCE:g}, 1e-2]")
+        require(self, self.stencil_radius is None or self.stencil_radius >= 1, "stencil_radius", "None or ≥ 1")
+        require(self, self.time_step is None or self.time_step > 0, "time_step", "None or > 0 s")
+
+    def reach_config(self, steady: bool | None = None) -> ReachConfig:
+        """The :class:`~flowcov_env.partition.reach.ReachConfig` of the ``"reach"`` kind (``steady``: sample the
+        current once; None lets the current say).
+        """
+        return ReachConfig(stencil_radius=self.stencil_radius, time_step=self.time_step, steady=steady)
 
     @property
     def frozen(self) -> bool:
@@ -222,6 +245,10 @@ def travel_cost(
     Euclidean: ‖q − p‖² (m²). Warped: c′² = (U·T)² (m²) with T exact or frozen as ``metric`` says, +inf
     where unreachable.
     """
+    if metric.kind == "reach":
+        raise ValueError(
+            "metric kind 'reach' has no pointwise travel cost: use flowcov_env.partition.reach.reach_partition"
+        )
     offset = points[None, :, :] - positions[..., :, None, :]
     if metric.kind == "euclidean":
         return np.einsum("...k,...k->...", offset, offset)
