@@ -271,12 +271,8 @@ class ScenarioConfig:
             horizon = self.episode_duration + math.hypot(x_max - x_min, y_max - y_min) / self.metric.speed
         self._check_current_is_finite(horizon)
 
-    def _check_reach_metric(self) -> None:
-        """Refuse a travel-time metric speed U above the hull's top speed; warn when the current's peak beats U.
-
-        A current faster than U somewhere is legitimate for kind ``"reach"`` (the points upstream of it are
-        unreachable, their mass left out of H), but the vessels can then not hold station everywhere.
-        """
+    def _require_hull_speed(self) -> float:
+        """The metric's speed U, refused above the hull's top speed through the water (nominal); m/s."""
         speed, top_speed = self.metric.speed, self.vessel.max_surge_speed
         require(
             self,
@@ -286,6 +282,15 @@ class ScenarioConfig:
             f"nominal), in m/s",
             speed,
         )
+        return speed
+
+    def _check_reach_metric(self) -> None:
+        """Refuse a travel-time metric speed U above the hull's top speed; warn when the current's peak beats U.
+
+        A current faster than U somewhere is legitimate for kind ``"reach"`` (the points upstream of it are
+        unreachable, their mass left out of H), but the vessels can then not hold station everywhere.
+        """
+        speed = self._require_hull_speed()
         peak = self.current.max_speed(self.episode_duration)
         if peak >= speed:
             warnings.warn(
@@ -300,15 +305,7 @@ class ScenarioConfig:
 
         Returns the horizon the current must be known over: the episode plus the longest trip, s.
         """
-        speed, top_speed = self.metric.speed, self.vessel.max_surge_speed
-        require(
-            self,
-            speed <= top_speed,
-            "metric.speed",
-            f"≤ the hull's top speed through the water, {top_speed:.3g} m/s (vessel.thrust_max / vessel.d_u, "
-            f"nominal), in m/s",
-            speed,
-        )
+        speed = self._require_hull_speed()
         x_min, x_max, y_min, y_max = self.region
         diameter = math.hypot(x_max - x_min, y_max - y_min)
         horizon = self.episode_duration
