@@ -3,7 +3,7 @@
 Importing the package registers the environment in PettingZoo's registry:
 ``pettingzoo.make("parallel", "flowcov/FlowCoverage-v0", scenario="still_water")``, and one id per preset
 (``flowcov/Default-v0``, ``flowcov/StillWater-v0``, ``flowcov/Zuo2016-v0``, ``flowcov/GaussMarkov-v0``,
-``flowcov/StrongCurrent-v0``, ``flowcov/DoubleGyre-v0``, ``flowcov/Vortex-v0``),
+``flowcov/StrongCurrent-v0``, ``flowcov/DoubleGyre-v0``, ``flowcov/Vortex-v0``, ``flowcov/Coastal-v0``),
 in both the ``"parallel"`` and the ``"aec"`` registries.
 """
 
@@ -39,6 +39,7 @@ ENV_IDS = {
     "flowcov/StrongCurrent-v0": "strong_current",
     "flowcov/DoubleGyre-v0": "double_gyre",
     "flowcov/Vortex-v0": "vortex",
+    "flowcov/Coastal-v0": "coastal",
 }
 
 

@@ -4,6 +4,7 @@ One decision flows one way (STYLE.md, "One step, flowing one way"):
 
     actions (B, n, 2), validated once
       → :func:`integrate`      the vessels over one control period (RK4 substeps, current at the vessels)
+      → :func:`stop_on_land`   vessels that would end a control period on land keep their last pose, ν = 0
       → :func:`advance_current` a stochastic current's state
       → :func:`partition`      labels, masses, centroids, cell costs and H, computed once
       → :func:`rewards`        (B, n)
@@ -34,7 +35,7 @@ from numpy.typing import NDArray
 
 from flowcov_env._numba import HAVE_NUMBA
 from flowcov_env.caching import TimeCache
-from flowcov_env.currents import ConstantCurrent, CurrentField, DoubleGyre, LambOseenVortex, ShearFlow
+from flowcov_env.currents import ConstantCurrent, CurrentField, DoubleGyre, Island, LambOseenVortex, ShearFlow
 from flowcov_env.density import mixture_density, mixture_density_kernel, mixture_density_parallel
 from flowcov_env.observation import (
     ObservationLayout,
@@ -67,6 +68,8 @@ __all__ = [
     "draw_episodes",
     "grid_density",
     "integrate",
+    "stop_on_land",
+    "on_land",
     "advance_current",
     "partition",
     "rewards",
@@ -84,6 +87,10 @@ __all__ = [
 DIVERGENCE_FACTOR = 50.0
 
 
+#: Most redraws of a start position that fell on land before the draw is refused (land covers almost all of Q).
+START_REDRAWS = 1000
+
+
 #: Decision times whose currents and panels :meth:`StepModel.prefetch` computes ahead (the time cache
 #: holds 32 768 entries; about 4 per decision).
 PREFETCH_DECISIONS = 4096
@@ -96,6 +103,9 @@ class StepModel:
     Attributes:
         config: the scenario.
         use_kernels: run the compiled kernels (default: when numba is available).
+
+    ``land`` is the grid's land mask (C,) bool, from a current that knows land (one with ``land_mask``, e.g.
+    :class:`~flowcov_env.currents.Island`, :class:`~flowcov_env.gridded.GriddedCurrent`), None without land.
     """
 
     config: ScenarioConfig
@@ -115,6 +125,7 @@ class StepModel:
     cache: TimeCache = field(init=False, repr=False, compare=False)
     region_low: FloatArray = field(init=False, repr=False)
     region_high: FloatArray = field(init=False, repr=False)
+    land: NDArray[np.bool_] | None = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         config = self.config
@@ -126,6 +137,15 @@ class StepModel:
         points = grid.points
         points.setflags(write=False)
         set_(self, "grid_points", points)
+        land = None
+        if callable(getattr(config.current, "land_mask", None)) and callable(getattr(config.current, "land", None)):
+            land = np.asarray(config.current.land_mask(grid), dtype=np.bool_).reshape(grid.n_cells)
+            land = np.ascontiguousarray(land) if land.any() else None
+            if land is not None:
+                land.setflags(write=False)
+                if land.all():
+                    raise FieldValueError(f"scenario {config.name!r}: current: every grid point is land", "current")
+        set_(self, "land", land)
         set_(self, "observation_layout", ObservationLayout(config.n_vessels, tuple(config.observation_extras)))
         set_(self, "state_layout", StateLayout(config.n_vessels, config.density.n_kernels))
         set_(self, "action_scale", np.array([config.vessel.thrust_max, config.vessel.torque_max]))
@@ -202,7 +222,8 @@ class EpisodeStart:
 def draw_episode(model: StepModel, rng: np.random.Generator) -> EpisodeStart:
     """Starting state of one episode from ``rng``: positions, headings, coefficients, density, current.
 
-    Vessels at rest at uniform positions in Q with uniform headings; each coefficient scaled by
+    Vessels at rest at uniform positions in Q with uniform headings (a position on land, :func:`on_land`, is
+    drawn again from the same generator until it is at sea, at most ``START_REDRAWS`` times); each coefficient scaled by
     U(1 − s, 1 + s) when the scenario has a parameter spread s; the density and the current's state as
     their configs draw them. H_ref = M_Q·|Q|/n.
     """
@@ -220,6 +241,8 @@ def draw_episodes(model: StepModel, rngs: list[np.random.Generator]) -> list[Epi
         model, np.stack([s.kernel_centres for s in starts]), np.stack([s.kernel_weights for s in starts])
     )
     scale = model.grid.cell_area * model.area / model.config.n_vessels
+    if model.land is not None:
+        grids[:, model.land] = 0.0  # no mass on land (the partition's density input)
     for start, density_grid in zip(starts, grids, strict=True):
         start.density_grid = density_grid
         start.cost_reference = float(density_grid.sum() * scale)
@@ -232,6 +255,17 @@ def _draw(model: StepModel, rng: np.random.Generator) -> EpisodeStart:
     config, n = model.config, model.config.n_vessels
     x_min, x_max, y_min, y_max = config.region
     positions = rng.uniform([x_min, y_min], [x_max, y_max], size=(n, 2))
+    if model.land is not None:
+        for _ in range(START_REDRAWS):
+            ashore = np.flatnonzero(on_land(model, positions))
+            if ashore.size == 0:
+                break
+            positions[ashore] = rng.uniform([x_min, y_min], [x_max, y_max], size=(ashore.size, 2))
+        else:
+            raise ValueError(
+                f"scenario {config.name!r}: no start at sea for a vessel in {START_REDRAWS} draws; "
+                "the current's land covers (almost) all of Q"
+            )
     headings = rng.uniform(-math.pi, math.pi, size=(n, 1))
     spread = config.parameter_spread
     if spread > 0:
@@ -404,6 +438,29 @@ def _integrate_numpy(model, eta, nu, coefficients, tau, setpoint, current_state,
     return eta, nu, tau_sum / config.physics_substeps
 
 
+def on_land(model: StepModel, positions: FloatArray) -> NDArray[np.bool_]:
+    """Whether each position (…, 2) m is on the current's land (``current.land``), the shape of
+    ``positions[..., 0]``; all False for a scenario without land.
+    """
+    if model.land is None:
+        return np.zeros(positions.shape[:-1], dtype=np.bool_)
+    return np.asarray(model.config.current.land(positions), dtype=np.bool_)
+
+
+def stop_on_land(
+    model: StepModel, eta: FloatArray, eta_next: FloatArray, nu_next: FloatArray
+) -> tuple[FloatArray, FloatArray, NDArray[np.bool_]]:
+    """Vessels whose new position after a control period is on land are stopped at the coast: they keep their
+    last pose ``eta`` (position at sea and heading), their body velocities ν are zeroed. Returns the new η and
+    ν (B, n, 3) and the contacts (B, n) bool (all False, the arrays unchanged, without land).
+    """
+    contact = on_land(model, eta_next[..., :2])
+    if not contact.any():
+        return eta_next, nu_next, contact
+    keep = contact[..., None]
+    return np.where(keep, eta, eta_next), np.where(keep, 0.0, nu_next), contact
+
+
 def advance_current(
     model: StepModel, current_state: FloatArray, t: FloatArray, rngs: list[np.random.Generator]
 ) -> FloatArray:
@@ -426,7 +483,9 @@ def partition(
 
     Metric kind ``"reach"`` runs the travel-time partition (:func:`flowcov_env.partition.reach.reach_partition`)
     through the current, uniform or spatial: there points no vessel reaches (a current stronger than U upstream)
-    are legitimate, label −1, their mass in ``unreachable_mass``, and H covers the reachable points only.
+    are legitimate, label −1, their mass in ``unreachable_mass``, and H covers the reachable points only. Land
+    (``model.land``) is never entered: label −1 and (the density being zero there) no mass. The other metrics
+    ignore the land in their costs; its zero density keeps it out of every cell's mass and H.
 
     Raises:
         FloatingPointError: with the Euclidean or warped metric, a point of Q has no finite travel cost (a
@@ -464,6 +523,7 @@ def _reach(
         config.current,
         current_state,
         t,
+        land=model.land,
         config=metric.reach_config(steady=_is_steady(config.current)),
         parallel=bool(parallel and positions.shape[0] > 1),
     )
@@ -471,6 +531,8 @@ def _reach(
 
 def _is_steady(current: CurrentField) -> bool | None:
     """Whether ``current`` does not change in time (sampled once by the travel-time partition); None: let it say."""
+    if isinstance(current, Island):
+        return _is_steady(current.flow)
     if isinstance(current, (ConstantCurrent, LambOseenVortex, ShearFlow)):
         return True
     if isinstance(current, DoubleGyre) and current.epsilon == 0.0:

@@ -23,7 +23,11 @@ raise and the flow-warped partition refuses them):
 * :class:`DoubleGyre` (the time-periodic double gyre of Shadden et al. 2005, mapped onto a region),
 * :class:`LambOseenVortex` (a viscous vortex, optionally drifting with a background current),
 * :class:`ShearFlow` (a Poiseuille jet or a tanh shear layer along x),
-* :class:`TidalStream` (a progressive tidal wave: the tide's phase varies across Q).
+* :class:`TidalStream` (a progressive tidal wave: the tide's phase varies across Q),
+* :class:`Island` (a disk of land in any of these: the flow is zero on it; ``land(points)`` says where it is).
+
+A current that knows land has ``land(points) -> bool`` (and ``land_mask(grid or points)``), like
+:class:`Island` and :class:`flowcov_env.gridded.GriddedCurrent`: the env takes the land from it.
 
 Times are in s, velocities in m/s, displacements in m. ``t`` is a scalar or an array of the batch shape
 (copies of a batched environment keep their own clocks).
@@ -33,7 +37,7 @@ from __future__ import annotations
 
 import math
 from abc import ABC, abstractmethod
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Literal
 
 import numpy as np
@@ -56,6 +60,7 @@ __all__ = [
     "LambOseenVortex",
     "ShearFlow",
     "TidalStream",
+    "Island",
     "FIG2_CURRENT",
     "ZUO2016_CURRENT",
 ]
@@ -856,3 +861,64 @@ class TidalStream(SpatialCurrentField):
 
     def max_speed(self, horizon: float) -> float:
         return float(abs(self.mean) + self.amplitude)
+
+
+@dataclass(frozen=True)
+class Island(SpatialCurrentField):
+    """A disk of land, centre c and radius R (m), in a sea current ``flow``: w = flow's w off the disk, 0 on it.
+
+        w(q, t) = 0 if ‖q − c‖ ≤ R, else flow.velocity(q, t).
+
+    A simplification: the flow is cut off at the coast, it does not go round the island (no potential-flow
+    deflection, no wake), so the stream is discontinuous there and water "flows into" the coast. The env keeps
+    vessels off the land (:meth:`land`), and the travel-time partition never enters it, so that only matters
+    within a cell of the coast. The flow's state, time scales and speed bound are the island's; the compiled
+    integrator does not know the cut-off, so vessels are integrated by the numpy reference.
+
+    Attributes:
+        flow: the sea current around the island (any :class:`CurrentField`).
+        centre: c, m.
+        radius: R, m (> 0).
+    """
+
+    flow: CurrentField = field(default_factory=lambda: TidalStream())
+    centre: tuple[float, float] = (38.0, 26.0)
+    radius: float = 8.0
+
+    def __post_init__(self) -> None:
+        check_fields(self)
+        require_positive(self, "radius")
+        require(self, isinstance(self.flow, CurrentField), "flow", "a CurrentField", type(self.flow).__name__)
+
+    @property
+    def state_size(self) -> int:  # type: ignore[override]
+        """The flow's state width k."""
+        return self.flow.state_size
+
+    def initial_state(self, rng: np.random.Generator, batch_shape: tuple[int, ...] = ()) -> FloatArray:
+        return self.flow.initial_state(rng, batch_shape)
+
+    def advance(self, state: FloatArray, t: FloatArray | float, dt: float, rng: np.random.Generator) -> FloatArray:
+        return self.flow.advance(state, t, dt, rng)
+
+    def require_resolved_by(self, physics_step: float) -> None:
+        self.flow.require_resolved_by(physics_step)
+
+    def land(self, points: FloatArray) -> NDArray[np.bool_]:
+        """True where ``points`` (…, 2) m are on the island (‖q − c‖ ≤ R), the shape of ``points[..., 0]``."""
+        points = np.asarray(points, dtype=np.float64)
+        return np.hypot(points[..., 0] - self.centre[0], points[..., 1] - self.centre[1]) <= self.radius
+
+    def land_mask(self, grid_points: FloatArray | object) -> NDArray[np.bool_]:
+        """The land cells of a partition grid: :meth:`land` at its points ((C, 2) m, or anything with a
+        ``points`` attribute, a :class:`~flowcov_env.partition.cells.Grid`), (C,) bool.
+        """
+        points = getattr(grid_points, "points", grid_points)
+        return np.ascontiguousarray(self.land(np.asarray(points, dtype=np.float64)))
+
+    def velocity(self, state: FloatArray, points: FloatArray, t: FloatArray | float) -> FloatArray:
+        w = np.asarray(self.flow.velocity(state, np.asarray(points, dtype=np.float64), t))
+        return np.where(self.land(points)[..., None], 0.0, w)
+
+    def max_speed(self, horizon: float) -> float:
+        return float(self.flow.max_speed(horizon))

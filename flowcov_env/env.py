@@ -93,6 +93,12 @@ end of the hold (one partition per step; the sum over an episode is then a Riema
 hold's spacing). `infos[a]["coverage_cost"]` is H and `infos[a]["normalized_cost"]` H/H_ref; the ranges
 each preset's rewards take are measured in `docs/model.md` ("Reward ranges").
 
+## Land
+A current that knows land (`Island`, a `GriddedCurrent` from data) makes it an obstacle: no density mass there,
+the travel-time partition goes round it, starts are drawn again until they are at sea, and a vessel whose
+physics step would end on land keeps its last pose at sea with its velocities zeroed, reported as
+`infos[a]["on_land"] = True` for that step (no penalty: the lost motion is the cost).
+
 ## Starting State
 Vessels at rest (u = v = r = 0) at uniformly random positions in Q with uniformly random headings; the
 density (random weights or centres if the scenario asks), the vessel coefficients (± `parameter_spread`)
@@ -447,6 +453,7 @@ class FlowCoverageEnv(ParallelEnv):
         cost, normalized = float(arrays["coverage_cost"][0]), float(arrays["normalized_cost"][0])
         cell_costs, masses = arrays["cell_cost"][0].tolist(), arrays["cell_mass"][0].tolist()
         positions, centroids, waypoints = arrays["position"][0], arrays["centroid"][0].copy(), arrays["waypoint"][0]
+        on_land = arrays["on_land"][0].tolist()
         return {
             agent: {
                 "coverage_cost": cost,
@@ -457,6 +464,7 @@ class FlowCoverageEnv(ParallelEnv):
                 "centroid": centroids[i],
                 "waypoint": waypoints[i],
                 "numerical_failure": numerical_failure,
+                "on_land": on_land[i],
             }
             for i, agent in enumerate(self.possible_agents)
         }

@@ -33,6 +33,7 @@ from flowcov_env.currents import (
     DoubleGyre,
     ExponentialCurrent,
     GaussMarkovCurrent,
+    Island,
     LambOseenVortex,
     RotaryTidalCurrent,
     ShearFlow,
@@ -541,6 +542,27 @@ def _vortex() -> ScenarioConfig:
     )
 
 
+def _coastal() -> ScenarioConfig:
+    """The default's 60 m × 60 m CyberShip II set-up around an island in a tidal stream, travel-time partition.
+
+    An :class:`~flowcov_env.currents.Island` of radius 8 m centred off Q's centre at (38, 26) m in a
+    :class:`~flowcov_env.currents.TidalStream` along x: residual m = 0.05 m/s, amplitude A = 0.25 m/s (a peak of
+    0.3 m/s), period 600 s, wavelength 120 m along the stream (Q's 60 m width spans half a wave: its west and
+    east edges run in opposite phase). The flow is cut off at the coast (zero on land, not deflected round the
+    island: a simplification, see :class:`~flowcov_env.currents.Island`). The land has no density mass, the
+    partition never enters it, vessels start at sea and are stopped at the coast (:meth:`Simulation.step
+    <flowcov_env.simulation.Simulation.step>`). Metric ``"reach"`` at U = 1 m/s (below the hull's 1.39 m/s top
+    speed, above the peak), the current sampled every 20 s (a 30th of the period), 400 decisions of 1 s.
+    """
+    tide = TidalStream(mean=0.05, amplitude=0.25, period=600.0, wavelength=120.0)
+    return dataclasses.replace(
+        _default(),
+        name="coastal",
+        current=Island(flow=tide, centre=(38.0, 26.0), radius=8.0),
+        metric=MetricConfig(kind="reach", speed=1.0, time_step=20.0),
+    )
+
+
 #: Named presets. See README "Scenarios" for each one's units and the choices behind ``zuo2016``.
 SCENARIOS = {
     "default": _default,
@@ -550,6 +572,7 @@ SCENARIOS = {
     "strong_current": _strong_current,
     "double_gyre": _double_gyre,
     "vortex": _vortex,
+    "coastal": _coastal,
 }
 
 

@@ -4,7 +4,8 @@
 effort, the partition and the previous cost) with a leading batch axis, and :meth:`Simulation.step`
 advances all copies by one env step: the action, already validated (B, n, 2) in [−1, 1], is applied for
 one control period, or in waypoint mode turned into waypoints that line-of-sight guidance tracks for
-``config.hold_periods`` control periods; then the current's state, the clock, the partition, the cost
+``config.hold_periods`` control periods (a vessel that would end a control period on land is stopped at the
+coast, :func:`flowcov_env.core.stop_on_land`); then the current's state, the clock, the partition, the cost
 and the rewards follow (:mod:`flowcov_env.core`). A numerical blow-up either raises
 :class:`SimulationError` with the state untouched, or freezes the copies that failed at their last
 good state and reports them, by ``on_numerical_failure``.
@@ -172,6 +173,7 @@ class Simulation:
         self.last_tau = np.zeros((B, n, 2))
         self.effort = np.zeros((B, n))
         self.targets = np.zeros((B, n, 2))
+        self.on_land = np.zeros((B, n), dtype=bool)
         self.stats: CellStatistics | None = None
         self.previous_cost = np.zeros(B)
         self.scales: ObservationScales | None = None
@@ -274,6 +276,7 @@ class Simulation:
         self.last_tau[copies] = 0.0
         self.effort[copies] = 0.0
         self.targets[copies] = self.eta[copies, :, :2]
+        self.on_land[copies] = False
 
     # ------------------------------------------------------------------ the step
     def step(self, action: FloatArray) -> StepOutcome:
@@ -281,6 +284,13 @@ class Simulation:
 
         A copy that fails (``on_numerical_failure="truncate"``) is rewarded for its last good state, the one it
         keeps: never NaN, and never more than staying sound would have earned.
+
+        Land (a current with ``land(points)``, e.g. :class:`~flowcov_env.currents.Island`): a vessel whose
+        position after a control period's physics would be on land is stopped at the coast: it keeps its last
+        pose at sea (position and heading), its body velocities (u, v, r) are set to 0, and :attr:`on_land`
+        (B, n) records the contact, True when it happened in any control period of the step (``infos()["on_land"]``;
+        the next step's physics starts from rest there). There is no reward penalty for it: the stopped vessel
+        loses the step's motion, which the coverage reward already prices.
 
         Raises:
             SimulationError: a vessel's state diverged and ``on_numerical_failure="raise"``, or (whatever that
@@ -293,6 +303,7 @@ class Simulation:
         effort, tau_mean = self.effort, self.last_tau
         targets = core.waypoint_targets(model, eta[..., :2], action) if waypoint else self.targets
         failed = np.zeros(self.num_copies, dtype=bool)
+        contact = np.zeros(eta.shape[:2], dtype=bool)
         message = ""
         for _ in range(config.hold_periods):
             setpoint = action
@@ -324,6 +335,8 @@ class Simulation:
                 current_state = core.advance_current(model, current_state, time, self.rngs)
                 time = time + config.control_period
                 cycle = cycle + 1
+            eta_next, nu_next, ashore = core.stop_on_land(model, eta, eta_next, nu_next)
+            contact = contact | ashore
             eta, nu, tau_mean = eta_next, nu_next, tau_next
         positions = eta[..., :2]
         try:
@@ -341,7 +354,7 @@ class Simulation:
             raise SimulationError(self._non_finite_message(rewards, cost, time, cycle))
         self.eta, self.nu, self.last_tau, self.effort = eta, nu, tau_mean, effort
         self.current_state, self.time, self.cycle, self.targets = current_state, time, cycle, targets
-        self.stats, self.previous_cost = stats, cost
+        self.stats, self.previous_cost, self.on_land = stats, cost, contact
         ended = (self.cycle >= config.max_cycles) | failed
         return StepOutcome(rewards=rewards, failed=failed, ended=ended, message=message)
 
@@ -469,7 +482,8 @@ class Simulation:
 
     def infos(self, failed: NDArray[np.bool_]) -> dict[str, FloatArray]:
         """The step's information as arrays: costs (H and H/H_ref (B,), H_i, M_i (B, n)), positions,
-        centroids and waypoints (B, n, 2) m, and which copies failed.
+        centroids and waypoints (B, n, 2) m, which copies failed, and which vessels the last step stopped at the
+        coast (``on_land`` (B, n), :meth:`step`).
         """
         stats = self.stats
         return {
@@ -481,4 +495,5 @@ class Simulation:
             "centroid": stats.centroids,
             "waypoint": self.targets.copy(),
             "numerical_failure": failed,
+            "on_land": self.on_land.copy(),
         }
