@@ -250,12 +250,14 @@ class ScenarioConfig:
             raise error.within(self._field_label, "current") from None
         horizon = self.episode_duration
         top_speed = self.vessel.max_surge_speed
+        with np.errstate(over="ignore", invalid="ignore"):  # an absurd current overflows: refused just below
+            peak = self.current.max_speed(horizon)
         require(
             self,
-            self.current.max_speed(horizon) <= CURRENT_SPEED_LIMIT * top_speed,
+            peak <= CURRENT_SPEED_LIMIT * top_speed,
             "current",
             f"at most {CURRENT_SPEED_LIMIT:g} × the hull's top speed ({top_speed:.3g} m/s) over the episode",
-            f"a peak of {self.current.max_speed(horizon):.3g} m/s",
+            f"a peak of {peak:.3g} m/s",
         )
         if self.metric.kind == "warped":
             if not self.current.is_uniform:
