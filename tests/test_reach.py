@@ -466,3 +466,24 @@ def test_flows_in_every_form_agree_and_the_horizon_grows_as_needed():
     # the tide matters (the answer is not the frozen current's) and a uniform tide is still a straight line's
     frozen = reach_times(grid, source, U, ConstantCurrent(tuple(tide.uniform_velocity(np.zeros(0), 50.0))), 50.0)
     assert np.max(np.abs(frozen - from_current)) > 5.0
+
+
+def test_partition_statistics_runs_the_travel_time_partition_for_reach():
+    """The public entry (what the evaluation's references call) gives the travel-time partition for kind
+    "reach", never the Euclidean kernel: the same statistics as ``reach_partition``, and different from
+    Voronoi in a vortex.
+    """
+    from flowcov_env.currents import LambOseenVortex
+
+    grid = Grid((0.0, 60.0, 0.0, 60.0), 24, 24)
+    current = LambOseenVortex(centre=(30.0, 30.0), circulation=40.0, core_radius=10.0)
+    positions = np.random.default_rng(31).uniform(5.0, 55.0, (1, 6, 2))
+    density = np.ones((1, grid.n_cells))
+    state = np.zeros((1, 0))
+    metric = MetricConfig(kind="reach", speed=1.0)
+    public = partition_statistics(grid, positions, density, metric, current, state, 0.0)
+    direct = reach_partition(grid, positions, density, 1.0, current, state, 0.0, config=metric.reach_config(None))
+    np.testing.assert_array_equal(public.labels, direct.labels)
+    np.testing.assert_allclose(public.cell_costs, direct.cell_costs, rtol=1e-12)
+    voronoi = partition_statistics(grid, positions, density, MetricConfig("euclidean"), current, state, 0.0)
+    assert np.mean(public.labels != voronoi.labels) > 0.01

@@ -520,7 +520,9 @@ def partition_statistics(
     parallel: bool = False,
     use_kernel: bool = True,
 ) -> CellStatistics:
-    """Partition and cell statistics of B copies, as the reference ``cell_statistics(travel_cost(...))``.
+    """Partition and cell statistics of B copies, as the reference ``cell_statistics(travel_cost(...))``; for the
+    travel-time metric (``metric.kind == "reach"``), :func:`flowcov_env.partition.reach.reach_partition` with the
+    current's land.
 
     Args:
         grid: the quadrature grid.
@@ -543,6 +545,23 @@ def partition_statistics(
     t_arr = np.broadcast_to(np.asarray(t, dtype=np.float64), (batch,))
     if not np.all(np.isfinite(t_arr)):
         raise ValueError(f"t must be finite (s), got {t}")
+    if metric.kind == "reach":  # the travel time through the flow: its own search, with the current's land
+        from flowcov_env.partition.reach import reach_partition
+
+        land_mask = getattr(current, "land_mask", None)
+        land = np.asarray(land_mask(grid), dtype=np.bool_).reshape(grid.n_cells) if callable(land_mask) else None
+        return reach_partition(
+            grid,
+            positions,
+            density,
+            metric.speed,
+            current,
+            current_state,
+            t_arr,
+            land=land if land is not None and land.any() else None,
+            config=metric.reach_config(steady=None),
+            parallel=bool(parallel and batch > 1),
+        )
     if not (use_kernel and HAVE_NUMBA):
         return _reference(grid, positions, density, metric, current, current_state, t_arr)
     engine = FastPartition(grid, positions.shape[1], metric, current, speed_bound, tile_cells)
