@@ -312,6 +312,29 @@ _tracking_law = njit(inline="always")(tracking_law)
 _state_is_sound = njit(inline="always")(state_is_sound)
 
 
+@njit(inline="always")
+def _substep_input(velocity_mode, u, v, r, b, i, setpoint, tau_fixed, nominal, gain, limits):
+    """(τ_u, τ_r) of vessel ``i`` of copy ``b`` for one physics step: the velocity loop's output from the nominal
+    model in velocity mode, else the given thrust.
+    """
+    if velocity_mode:
+        return _tracking_law(
+            u, v, r, setpoint[b, i, 0], setpoint[b, i, 1], nominal[0], nominal[1], nominal[2], nominal[3],
+            nominal[5], gain, limits[0], limits[1],
+        )  # fmt: skip
+    return tau_fixed[b, i, 0], tau_fixed[b, i, 1]
+
+
+@njit(inline="always")
+def _store_vessel(b, i, x, y, psi, u, v, r, tau_u, tau_r, speed_limit, eta_out, nu_out, tau_mean, sound):
+    """Write vessel ``i`` of copy ``b`` after its physics steps: pose, velocities, mean input, soundness."""
+    eta_out[b, i, 0], eta_out[b, i, 1], eta_out[b, i, 2] = x, y, psi
+    nu_out[b, i, 0], nu_out[b, i, 1], nu_out[b, i, 2] = u, v, r
+    tau_mean[b, i, 0] = tau_u
+    tau_mean[b, i, 1] = tau_r
+    sound[b, i] = _state_is_sound(x, y, psi, u, v, r, speed_limit)
+
+
 @njit
 def _integrate_copy(
     b,
@@ -335,7 +358,6 @@ def _integrate_copy(
     """Copy ``b`` of :func:`integrate_uniform_kernel`."""
     half = 0.5 * h
     substeps = currents.shape[1]
-    m_u0, m_v0, m_r0, d_u0, d_r0 = nominal[0], nominal[1], nominal[2], nominal[3], nominal[5]
     for i in range(eta.shape[1]):
         x, y, psi = eta[b, i, 0], eta[b, i, 1], eta[b, i, 2]
         u, v, r = nu[b, i, 0], nu[b, i, 1], nu[b, i, 2]
@@ -344,24 +366,7 @@ def _integrate_copy(
         sum_u = 0.0
         sum_r = 0.0
         for s in range(substeps):
-            if velocity_mode:
-                tau_u, tau_r = _tracking_law(
-                    u,
-                    v,
-                    r,
-                    setpoint[b, i, 0],
-                    setpoint[b, i, 1],
-                    m_u0,
-                    m_v0,
-                    m_r0,
-                    d_u0,
-                    d_r0,
-                    gain,
-                    limits[0],
-                    limits[1],
-                )
-            else:
-                tau_u, tau_r = tau_fixed[b, i, 0], tau_fixed[b, i, 1]
+            tau_u, tau_r = _substep_input(velocity_mode, u, v, r, b, i, setpoint, tau_fixed, nominal, gain, limits)
             w1x, w1y = currents[b, s, 0, 0], currents[b, s, 0, 1]
             w2x, w2y = currents[b, s, 1, 0], currents[b, s, 1, 1]
             w4x, w4y = currents[b, s, 2, 0], currents[b, s, 2, 1]
@@ -387,11 +392,8 @@ def _integrate_copy(
             r = _rk4_combine(r, k1r, k2r, k3r, k4r, h)
             sum_u += tau_u
             sum_r += tau_r
-        eta_out[b, i, 0], eta_out[b, i, 1], eta_out[b, i, 2] = x, y, psi
-        nu_out[b, i, 0], nu_out[b, i, 1], nu_out[b, i, 2] = u, v, r
-        tau_mean[b, i, 0] = sum_u / substeps
-        tau_mean[b, i, 1] = sum_r / substeps
-        sound[b, i] = _state_is_sound(x, y, psi, u, v, r, speed_limit)
+        _store_vessel(b, i, x, y, psi, u, v, r, sum_u / substeps, sum_r / substeps, speed_limit, eta_out, nu_out,
+                      tau_mean, sound)  # fmt: skip
 
 
 @njit
@@ -539,7 +541,6 @@ def _integrate_field_copy(
 ):
     """Copy ``b`` of :func:`integrate_field_kernel`."""
     half = 0.5 * h
-    m_u0, m_v0, m_r0, d_u0, d_r0 = nominal[0], nominal[1], nominal[2], nominal[3], nominal[5]
     for i in range(eta.shape[1]):
         x, y, psi = eta[b, i, 0], eta[b, i, 1], eta[b, i, 2]
         u, v, r = nu[b, i, 0], nu[b, i, 1], nu[b, i, 2]
@@ -548,24 +549,7 @@ def _integrate_field_copy(
         sum_u = 0.0
         sum_r = 0.0
         for s in range(substeps):
-            if velocity_mode:
-                tau_u, tau_r = _tracking_law(
-                    u,
-                    v,
-                    r,
-                    setpoint[b, i, 0],
-                    setpoint[b, i, 1],
-                    m_u0,
-                    m_v0,
-                    m_r0,
-                    d_u0,
-                    d_r0,
-                    gain,
-                    limits[0],
-                    limits[1],
-                )
-            else:
-                tau_u, tau_r = tau_fixed[b, i, 0], tau_fixed[b, i, 1]
+            tau_u, tau_r = _substep_input(velocity_mode, u, v, r, b, i, setpoint, tau_fixed, nominal, gain, limits)
             t1 = t[b] + s * h  # the stage times as the numpy reference adds them
             t2 = t1 + half
             t4 = t1 + h
@@ -595,11 +579,8 @@ def _integrate_field_copy(
             r = _rk4_combine(r, k1r, k2r, k3r, k4r, h)
             sum_u += tau_u
             sum_r += tau_r
-        eta_out[b, i, 0], eta_out[b, i, 1], eta_out[b, i, 2] = x, y, psi
-        nu_out[b, i, 0], nu_out[b, i, 1], nu_out[b, i, 2] = u, v, r
-        tau_mean[b, i, 0] = sum_u / substeps
-        tau_mean[b, i, 1] = sum_r / substeps
-        sound[b, i] = _state_is_sound(x, y, psi, u, v, r, speed_limit)
+        _store_vessel(b, i, x, y, psi, u, v, r, sum_u / substeps, sum_r / substeps, speed_limit, eta_out, nu_out,
+                      tau_mean, sound)  # fmt: skip
 
 
 @njit
