@@ -441,7 +441,7 @@ class SpatialCurrentField(CurrentField):
 
 
 #: Codes of the analytic fields' formulas for the compiled integrator (:meth:`SpatialCurrentField.kernel_spec`).
-FIELD_DOUBLE_GYRE, FIELD_LAMB_OSEEN, FIELD_JET, FIELD_SHEAR_LAYER, FIELD_TIDAL_STREAM = 1, 2, 3, 4, 5
+FIELD_DOUBLE_GYRE, FIELD_LAMB_OSEEN, FIELD_JET, FIELD_SHEAR_LAYER, FIELD_TIDAL_STREAM, FIELD_ISLAND = 1, 2, 3, 4, 5, 6
 
 _SPATIAL_PARTITION_HINT = (
     "The flow-warped partition (metric kind 'warped') needs a spatially uniform current; use metric kind 'reach' "
@@ -872,8 +872,9 @@ class Island(SpatialCurrentField):
     A simplification: the flow is cut off at the coast, it does not go round the island (no potential-flow
     deflection, no wake), so the stream is discontinuous there and water "flows into" the coast. The env keeps
     vessels off the land (:meth:`land`), and the travel-time partition never enters it, so that only matters
-    within a cell of the coast. The flow's state, time scales and speed bound are the island's; the compiled
-    integrator does not know the cut-off, so vessels are integrated by the numpy reference.
+    within a cell of the coast. The flow's state, time scales and speed bound are the island's; round an analytic
+    sea flow the compiled integrator has the cut-off too (:meth:`kernel_spec`), else the vessels are integrated by
+    the numpy reference.
 
     Attributes:
         flow: the sea current around the island (any :class:`CurrentField`).
@@ -903,6 +904,14 @@ class Island(SpatialCurrentField):
 
     def require_resolved_by(self, physics_step: float) -> None:
         self.flow.require_resolved_by(physics_step)
+
+    def kernel_spec(self) -> tuple[int, FloatArray] | None:
+        """(FIELD_ISLAND, [c_x, c_y, R, the sea flow's code, its parameters]) when the sea flow has a formula."""
+        spec = self.flow.kernel_spec() if not self.flow.is_uniform else None
+        if spec is None:
+            return None
+        code, parameters = spec
+        return FIELD_ISLAND, np.array([*self.centre, self.radius, float(code), *parameters])
 
     def land(self, points: FloatArray) -> NDArray[np.bool_]:
         """True where ``points`` (…, 2) m are on the island (‖q − c‖ ≤ R), the shape of ``points[..., 0]``."""

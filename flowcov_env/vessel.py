@@ -16,6 +16,7 @@ field evaluated at the stage positions (:func:`integrate_field_kernel`), in nump
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Callable
 from dataclasses import dataclass, fields
 
@@ -25,6 +26,7 @@ from numpy.typing import NDArray
 from flowcov_env._numba import njit, prange
 from flowcov_env.currents import (
     FIELD_DOUBLE_GYRE,
+    FIELD_ISLAND,
     FIELD_JET,
     FIELD_LAMB_OSEEN,
     FIELD_SHEAR_LAYER,
@@ -503,17 +505,29 @@ _tidal_stream = njit(inline="always")(tidal_stream_velocity)
 
 
 @njit(inline="always")
-def _field_velocity(code, p, x, y, t):
-    """w(x, y, t) of the analytic field ``code`` with parameters ``p`` (``SpatialCurrentField.kernel_spec``)."""
+def _analytic_velocity(code, p, o, x, y, t):
+    """w(x, y, t) of the analytic field ``code`` whose parameters start at ``p[o]``."""
     if code == FIELD_DOUBLE_GYRE:
-        return _double_gyre(x, y, t, p[0], p[1], p[2], p[3], p[4], p[5], p[6])
+        return _double_gyre(x, y, t, p[o], p[o + 1], p[o + 2], p[o + 3], p[o + 4], p[o + 5], p[o + 6])
     if code == FIELD_LAMB_OSEEN:
-        return _lamb_oseen(x, y, p[0], p[1], p[2], p[3], p[4], p[5])
+        return _lamb_oseen(x, y, p[o], p[o + 1], p[o + 2], p[o + 3], p[o + 4], p[o + 5])
     if code == FIELD_JET:
-        return _jet(y, p[0], p[1], p[2], p[3], p[4])
+        return _jet(y, p[o], p[o + 1], p[o + 2], p[o + 3], p[o + 4])
     if code == FIELD_SHEAR_LAYER:
-        return _shear_layer(y, p[0], p[1], p[2], p[3], p[4])
-    return _tidal_stream(x, y, t, p[0], p[1], p[2], p[3], p[4], p[5], p[6], p[7])  # FIELD_TIDAL_STREAM
+        return _shear_layer(y, p[o], p[o + 1], p[o + 2], p[o + 3], p[o + 4])
+    return _tidal_stream(x, y, t, p[o], p[o + 1], p[o + 2], p[o + 3], p[o + 4], p[o + 5], p[o + 6], p[o + 7])
+
+
+@njit(inline="always")
+def _field_velocity(code, p, x, y, t):
+    """w(x, y, t) of the field ``code`` with parameters ``p`` (``SpatialCurrentField.kernel_spec``): an island
+    (c, R, the sea flow's code, its parameters) is still water within R of c, as :class:`~flowcov_env.currents.Island`.
+    """
+    if code == FIELD_ISLAND:
+        if math.hypot(x - p[0], y - p[1]) <= p[2]:
+            return 0.0, 0.0
+        return _analytic_velocity(int(p[3]), p, 4, x, y, t)
+    return _analytic_velocity(code, p, 0, x, y, t)
 
 
 @njit

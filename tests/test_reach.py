@@ -18,8 +18,9 @@ from scipy.integrate import solve_ivp
 from scipy.interpolate import RegularGridInterpolator
 
 from flowcov_env._numba import HAVE_NUMBA
-from flowcov_env.currents import ConstantCurrent, RotaryTidalCurrent, ZeroCurrent
+from flowcov_env.currents import ConstantCurrent, LambOseenVortex, RotaryTidalCurrent, TidalStream, ZeroCurrent
 from flowcov_env.partition import Grid, MetricConfig, cell_statistics, partition_statistics, travel_time
+from flowcov_env.partition import reach as reach_module
 from flowcov_env.partition.metric import exact_travel_time
 from flowcov_env.partition.reach import (
     GridFlow,
@@ -460,7 +461,8 @@ def test_flows_in_every_form_agree_and_the_horizon_grows_as_needed():
     np.testing.assert_array_equal(from_current, from_callable)
     samples = sample_flow(grid, tide, np.zeros(0), 50.0, 2000.0, 10.0)
     assert isinstance(samples, GridFlow) and samples.velocity.shape == (201, grid.n_cells, 2)
-    np.testing.assert_array_equal(reach_times(grid, source, U, samples, 50.0), from_current)
+    # the same samples on the GridFlow's own time origin (50 s): equal up to the rounding of (t − 50)/Δt vs t/Δt − 5
+    np.testing.assert_allclose(reach_times(grid, source, U, samples, 50.0), from_current, rtol=1e-12)
     short = reach_times(grid, source, U, tide, 50.0, config=ReachConfig(time_step=10.0, horizon=15.0))
     np.testing.assert_allclose(short, from_current, rtol=1e-12)
     # the tide matters (the answer is not the frozen current's) and a uniform tide is still a straight line's
@@ -487,3 +489,38 @@ def test_partition_statistics_runs_the_travel_time_partition_for_reach():
     np.testing.assert_allclose(public.cell_costs, direct.cell_costs, rtol=1e-12)
     voronoi = partition_statistics(grid, positions, density, MetricConfig("euclidean"), current, state, 0.0)
     assert np.mean(public.labels != voronoi.labels) > 0.01
+
+
+@pytest.mark.parametrize(
+    "current",
+    [
+        LambOseenVortex(centre=(500.0, 450.0), circulation=900.0, core_radius=200.0, background=(0.05, 0.0)),
+        TidalStream(mean=0.05, amplitude=0.25, period=600.0, wavelength=1500.0),
+    ],
+    ids=["steady", "tidal"],
+)
+def test_kept_edge_tables_change_nothing(current, monkeypatch):
+    """The travel-time partition keeps a current's samples and edge tables between calls (an env's steps):
+    whatever the cache holds, and with or without tables, every call gives the same answer bit for bit.
+    """
+    grid = Grid((0.0, L, 0.0, L), 32, 32)
+    land = np.hypot(*(grid.points - [620.0, 380.0]).T) < 90.0
+    rng = np.random.default_rng(3)
+    positions = rng.uniform(100.0, 900.0, (1, 4, 2))
+    density = np.ones((1, grid.n_cells))
+    config = ReachConfig(time_step=30.0)
+    times = [0.0, 5.0, 12.0, 40.0, 41.0, 300.0, 7.0]
+
+    def run(t: float) -> tuple[np.ndarray, np.ndarray]:
+        stats = reach_partition(grid, positions, density, U, current, None, t, land=land, config=config)
+        return stats.labels, stats.cell_costs
+
+    kept = [run(t) for t in times]  # one cache, its tables built from the second call on
+    entry = next(e for e in reach_module._FLOW_CACHE.values() if e.flow is current)
+    assert entry.tables.shape[0] > 0  # the later calls did read tables
+    monkeypatch.setattr(reach_module, "TABLE_BUDGET_ENTRIES", 0)  # no tables at all
+    for t, (labels, costs) in zip(times, kept, strict=True):
+        reach_module._FLOW_CACHE.clear()
+        fresh_labels, fresh_costs = run(t)
+        np.testing.assert_array_equal(fresh_labels, labels)
+        np.testing.assert_array_equal(fresh_costs, costs)

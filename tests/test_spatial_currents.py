@@ -21,6 +21,7 @@ from flowcov_env.currents import (
     ExponentialCurrent,
     FrozenUniformCurrent,
     GaussMarkovCurrent,
+    Island,
     LambOseenVortex,
     RotaryTidalCurrent,
     ShearFlow,
@@ -45,6 +46,11 @@ FIELDS = {
     "tide-across": TidalStream(
         mean=0.05, amplitude=0.2, period=150.0, wavelength=70.0, direction=0.2, wave_direction=0.2 + math.pi / 2
     ),
+}
+#: Islands cut out of analytic flows: the compiled integrator has the cut-off too (FIELD_ISLAND).
+ISLANDS = {
+    "island-tide": Island(flow=FIELDS["tide"], centre=(30.0, 20.0), radius=9.0),
+    "island-vortex": Island(flow=FIELDS["vortex"], centre=(40.0, 30.0), radius=6.0),
 }
 DIVERGENCE_FREE = ["gyre", "gyre-square", "vortex", "jet", "shear-layer", "tide-across"]
 
@@ -437,7 +443,7 @@ def test_a_uniform_current_integrates_the_same_either_way(current, mode):
 
 @pytest.mark.skipif(not HAVE_NUMBA, reason="compares the compiled field kernel with the numpy reference")
 @pytest.mark.parametrize("mode", ["thrust", "velocity"])
-@pytest.mark.parametrize("name", list(FIELDS))
+@pytest.mark.parametrize("name", list(FIELDS) + list(ISLANDS))
 def test_compiled_fields_agree_with_the_numpy_reference(name, mode):
     rng = np.random.default_rng(8)
     batch, n = 3, 5
@@ -447,7 +453,7 @@ def test_compiled_fields_agree_with_the_numpy_reference(name, mode):
     coefficients = np.broadcast_to(CYBERSHIP2.coefficients, (batch, n, 6)).copy()
     results = []
     for kernels, parallel in [(True, False), (True, True), (False, False)]:
-        model = core.StepModel(_scenario(FIELDS[name], action_mode=mode), use_kernels=kernels)
+        model = core.StepModel(_scenario({**FIELDS, **ISLANDS}[name], action_mode=mode), use_kernels=kernels)
         assert (model.field_kernel is not None) == kernels
         eta, nu, t = eta0, nu0, np.array([0.0, 33.0, 61.5])
         for _ in range(12):

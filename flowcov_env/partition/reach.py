@@ -51,6 +51,7 @@ as plain Python (slow).
 from __future__ import annotations
 
 import math
+from collections import OrderedDict
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Protocol
@@ -195,16 +196,11 @@ def sample_flow(
     ``current`` has ``velocity(state, points (P, 2), t) -> (P, 2)`` (a :class:`~flowcov_env.currents.CurrentField`)
     or is a callable ``f(points, t)``.
     """
-    samples = _sample_copies(
-        grid,
-        current,
-        np.asarray(current_state, dtype=np.float64)[None],
-        np.array([t_start]),
-        horizon,
-        time_step,
-        steady,
-    )
-    return GridFlow(samples[0], float(t_start), float(time_step))
+    count = 1 if steady else int(math.ceil(horizon / time_step - 1e-9)) + 1
+    times = float(t_start) + float(time_step) * np.arange(max(count, 1 if steady else 2))
+    state = np.asarray(current_state, dtype=np.float64)[None]
+    samples = np.stack([_velocity(current, state, grid.points[None], np.array([time]))[0] for time in times])
+    return GridFlow(samples, float(t_start), float(time_step))
 
 
 def reach_times(
@@ -229,34 +225,20 @@ def reach_times(
     config = ReachConfig() if config is None else config
     sources = _check_points(sources, "sources")
     _require_speed(speed)
-    graph = _Graph.build(grid, land, config.radius(grid))
+    graph = _graph(grid, land, config.radius(grid))
     n = sources.shape[0]
     times = np.full((n, grid.n_cells), np.inf)
     if n == 0:
         return times
     owner = np.full((n, grid.n_cells), -1, dtype=np.int64)
-    t_arr = np.array([float(t0)])
 
-    def run(samples: FloatArray, t_start: FloatArray, dt: float, hold: bool, copies: IntArray) -> IntArray:
+    def run(flows: _Flows, copies: IntArray) -> IntArray:
         status = np.zeros(n, dtype=np.int64)
         kernel = _per_source_parallel if parallel else _per_source
-        kernel(
-            samples[0],
-            float(t_start[0]),
-            dt,
-            hold,
-            float(t0),
-            float(speed),
-            graph.arguments(),
-            graph.table(samples, float(speed), n),
-            sources,
-            times,
-            owner,
-            status,
-        )
+        kernel(*flows.arguments(0), float(t0), float(speed), graph.arguments(), sources, times, owner, status)
         return np.array([int(status.max())])
 
-    _with_samples(grid, flow, current_state, t_arr, float(speed), config, run)
+    _solve(grid, graph, flow, current_state, np.array([float(t0)]), float(speed), config, n, run)
     return times
 
 
@@ -279,6 +261,10 @@ def reach_partition(
     :func:`flowcov_env.partition.cell_statistics` over that labelling, and points no vessel reaches have label
     −1 with their mass in ``unreachable_mass``.
 
+    A current (a :class:`~flowcov_env.currents.CurrentField`) without a state is sampled once per grid and time
+    step, and its edge crossing times are tabled from its second call on (module docstring, "Reuse"): an env's
+    steps pay for the edges once.
+
     Args:
         grid: the quadrature grid.
         positions: (B, n, 2) vessel positions, m.
@@ -289,7 +275,7 @@ def reach_partition(
         t: departure time(s), scalar or (B,), s.
         land: (C,) or (cells_y, cells_x) mask of land points, shared by the copies.
         config: the graph (:class:`ReachConfig`).
-        parallel: spread the copies over the cores.
+        parallel: spread the copies over the cores (the edge tables always are).
     """
     config = ReachConfig() if config is None else config
     positions = np.asarray(positions, dtype=np.float64)
@@ -299,28 +285,32 @@ def reach_partition(
         raise ValueError("positions must be finite (m); got NaN or inf")
     _require_speed(speed)
     batch, n = positions.shape[:2]
+    density = np.asarray(density, dtype=np.float64)
+    if density.shape not in ((batch, grid.n_cells), (batch, n, grid.n_cells)):
+        raise ValueError(f"density must have shape (B, C) or (B, n, C), got {density.shape}")
     t_arr = np.broadcast_to(np.asarray(t, dtype=np.float64), (batch,)).copy()
     if not np.all(np.isfinite(t_arr)):
         raise ValueError(f"t must be finite (s), got {t}")
-    graph = _Graph.build(grid, land, config.radius(grid))
+    graph = _graph(grid, land, config.radius(grid))
     times = np.full((batch, grid.n_cells), np.inf)
     owner = np.full((batch, grid.n_cells), -1, dtype=np.int64)
 
-    def run(samples: FloatArray, t_start: FloatArray, dt: float, hold: bool, copies: IntArray) -> IntArray:
+    def run(flows: _Flows, copies: IntArray) -> IntArray:
         status = np.zeros(copies.size, dtype=np.int64)
         sub_times, sub_owner = times[copies], owner[copies]
-        kernel = _first_arrival_parallel if parallel else _first_arrival
-        flow_of = np.arange(copies.size) if samples.shape[0] > 1 else np.zeros(copies.size, dtype=np.int64)
+        flow_of = np.arange(copies.size) if flows.samples.shape[0] > 1 else np.zeros(copies.size, dtype=np.int64)
+        kernel = _first_arrival_parallel if parallel and copies.size > 1 else _first_arrival
         kernel(
-            samples,
+            flows.samples,
+            flows.first,
             flow_of,
-            t_start,
-            dt,
-            hold,
+            flows.origin,
+            flows.dt,
+            flows.hold,
+            flows.tables,
             t_arr[copies],
             float(speed),
             graph.arguments(),
-            graph.table(samples, float(speed), copies.size),
             positions[copies],
             sub_times,
             sub_owner,
@@ -329,8 +319,8 @@ def reach_partition(
         times[copies], owner[copies] = sub_times, sub_owner
         return status
 
-    _with_samples(grid, current, current_state, t_arr, float(speed), config, run)
-    return _statistics(owner, times, float(speed), density, grid, positions)
+    _solve(grid, graph, current, current_state, t_arr, float(speed), config, batch, run)
+    return _statistics(owner, times, float(speed), density, graph, positions, grid.cell_area)
 
 
 def _require_speed(speed: float) -> None:
@@ -365,6 +355,7 @@ class _Graph:
     blocked: NDArray[np.uint8]  # (C, E), or (1, E) zeros without land
     has_land: bool
     radius: float
+    step: IntArray  # (E,) node index step of each edge
 
     @staticmethod
     def build(grid: Grid, land: BoolArray | None, radius: int) -> _Graph:
@@ -398,17 +389,12 @@ class _Graph:
             blocked,
             has_land,
             float(radius),
+            offsets[:, 1] * grid.cells_x + offsets[:, 0],
         )
 
-    def table(self, samples: FloatArray, speed: float, passes: int) -> FloatArray:
-        """The (C, E) edge crossing times when ``passes`` ≥ 2 Dijkstra passes see one steady current (``samples``
-        (1, 1, C, 2)) and the table fits ``TABLE_BUDGET_ENTRIES``, else an empty (0, 0) array (the kernels then
-        time the edges as they go: one pass times each edge at most once anyway).
-        """
-        n_entries = self.nx * self.ny * self.offsets.shape[0]
-        if passes < 2 or samples.shape[:2] != (1, 1) or n_entries > TABLE_BUDGET_ENTRIES:
-            return np.empty((0, 0))
-        return _edge_table(samples[0], speed, self.arguments())
+    @property
+    def n_cells(self) -> int:
+        return self.nx * self.ny
 
     def arguments(self) -> tuple[Any, ...]:
         return (
@@ -425,6 +411,7 @@ class _Graph:
             self.blocked,
             self.has_land,
             self.radius,
+            self.step,
         )
 
 
@@ -541,17 +528,21 @@ def _current(samples, k, a, gx, gy, nx, ny):
 
 
 @njit(inline="always")
-def _sample_index(time, t_start, dt, n_samples):
-    """(k, a) with time = t_start + (k + a)Δt, 0 ≤ a < 1, held at the last sample; k = −1 past it."""
+def _sample_index(time, first, origin, dt, n_samples):
+    """(k, a) with time = origin + (first + k + a)Δt, 0 ≤ a < 1, k the row of ``samples``: held at the first
+    sample before it, k = −1 past the last. The lattice index is absolute, so (k, a) do not depend on where the
+    samples start (``first``): a result never depends on what a cache happened to hold.
+    """
     if n_samples == 1:
         return 0, 0.0
-    tau = (time - t_start) / dt
-    if tau <= 0.0:
+    tau = (time - origin) / dt
+    lattice = math.floor(tau)
+    k = int(lattice) - first
+    if k < 0:
         return 0, 0.0
-    k = int(math.floor(tau))
     if k >= n_samples - 1:
         return -1, 0.0
-    return k, tau - k
+    return k, tau - lattice
 
 
 @njit(inline="always")
@@ -567,14 +558,15 @@ def _ground_speed(wx, wy, ux, uy, u2):
 
 
 @njit(inline="always")
-def _crossing(samples, t_start, dt, hold, departure, mx, my, nx, ny, ux, uy, u2, length):
+def _crossing(samples, first, origin, dt, hold, departure, mx, my, nx, ny, ux, uy, u2, length):
     """Time to cross a straight segment of ``length`` m along d̂ = (ux, uy) holding the track, w at its midpoint
-    (mx, my) (cell units): ℓ/s in a steady current (the closed form :func:`~flowcov_env.partition.metric.travel_time`
-    of the segment), else ∫ s dt = ℓ by the midpoint rule over CROSSING_STEPS steps of the departure's ℓ/(4s).
-    +inf where the track cannot be held (s ≤ 0), −1 past the last sample (``hold`` False).
+    (mx, my) (cell units), leaving at ``departure``: ℓ/s in a steady current (the closed form
+    :func:`~flowcov_env.partition.metric.travel_time` of the segment), else ∫ s dt = ℓ by the midpoint rule over
+    CROSSING_STEPS steps of the departure's ℓ/(4s). +inf where the track cannot be held (s ≤ 0), −1 past the
+    last sample (``hold`` False).
     """
     n_samples = samples.shape[0]
-    k, a = _sample_index(departure, t_start, dt, n_samples)
+    k, a = _sample_index(departure, first, origin, dt, n_samples)
     if k < 0:
         if not hold:
             return -1.0
@@ -589,7 +581,7 @@ def _crossing(samples, t_start, dt, hold, departure, mx, my, nx, ny, ux, uy, u2,
     covered = 0.0
     elapsed = 0.0
     for _ in range(MAX_CROSSING_STEPS):
-        k, a = _sample_index(departure + elapsed + 0.5 * step, t_start, dt, n_samples)
+        k, a = _sample_index(departure + elapsed + 0.5 * step, first, origin, dt, n_samples)
         if k < 0:
             if not hold:
                 return -1.0
@@ -603,6 +595,44 @@ def _crossing(samples, t_start, dt, hold, departure, mx, my, nx, ny, ux, uy, u2,
         covered += ground * step
         elapsed += step
     return np.inf
+
+
+@njit(inline="always")
+def _departure_index(departure, first, origin, dt, n_samples):
+    """(k, a): the lattice departures t_k = origin + (first + k)Δt around ``departure`` = t_k + aΔt (k ≥ 0)."""
+    if n_samples == 1:
+        return 0, 0.0
+    tau = (departure - origin) / dt
+    lattice = math.floor(tau)
+    k = int(lattice) - first
+    if k < 0:
+        return 0, 0.0
+    return k, tau - lattice
+
+
+@njit(inline="always")
+def _blend(c0, c1, a):
+    """c_e(t_k + aΔt) from the lattice crossings c0 = c_e(t_k), c1 = c_e(t_k+1): −1 if either is past the
+    samples, +inf if either cannot be crossed, else linear in a.
+    """
+    if c0 < 0.0 or c1 < 0.0:
+        return -1.0
+    if c0 == np.inf or c1 == np.inf:
+        return np.inf
+    return c0 + a * (c1 - c0)
+
+
+@njit(inline="always")
+def _edge_time(samples, first, origin, dt, hold, k, a, mx, my, nx, ny, ux, uy, u2, length):
+    """c_e for a departure at lattice row k, fraction a (:func:`_departure_index`), computed: the crossing
+    itself in a steady current, else the crossings leaving at t_k and t_k+1, blended (:func:`_blend`).
+    """
+    if samples.shape[0] == 1:
+        return _crossing(samples, first, origin, dt, True, 0.0, mx, my, nx, ny, ux, uy, u2, length)
+    t_k = origin + (first + k) * dt
+    c0 = _crossing(samples, first, origin, dt, hold, t_k, mx, my, nx, ny, ux, uy, u2, length)
+    c1 = _crossing(samples, first, origin, dt, hold, t_k + dt, mx, my, nx, ny, ux, uy, u2, length)
+    return _blend(c0, c1, a)
 
 
 @njit(inline="always")
@@ -641,21 +671,37 @@ def _sift_down(heap, where, key, i, size):
     where[node] = i
 
 
+@njit(inline="always")
+def _relax(v, tau_v, source, times, owner, heap, where, size):
+    """Lower node v's time to ``tau_v`` (owner ``source``) if that is earlier; the heap's new size."""
+    if tau_v < times[v]:
+        times[v] = tau_v
+        owner[v] = source
+        if where[v] == -1:
+            heap[size] = v
+            size += 1
+            _sift_up(heap, where, times, size - 1)
+        else:
+            _sift_up(heap, where, times, where[v])
+    return size
+
+
 @njit
-def _dijkstra(samples, t_start, dt, hold, t0, speed, graph, table, sources, source_ids, times, owner, heap, where):
+def _dijkstra(samples, first, origin, dt, hold, tables, t0, speed, graph, sources, source_ids, times, owner, heap,
+              where):  # fmt: skip
     """Least travel times (s after t0) from ``sources`` (m, 2) m to every node, and the source that attains it.
 
-    Seeds: the water nodes within ``radius`` cells of a source (with an open segment), the segment timed by
-    :func:`_crossing`. Then Dijkstra on an indexed binary heap (``where``: −1 never queued, −2 settled, else the
-    heap slot), each edge timed by :func:`_crossing` from its departure time, or read from ``table`` (C, E) when
-    that is not empty (a steady current: :func:`_edge_table`).
-    ``graph`` is :meth:`_Graph.arguments`. Returns 1 when a crossing goes past the last current sample
-    (``hold`` False), else 0.
+    Seeds: the water nodes within ``radius`` cells of a source (with an open segment), the segment timed like an
+    edge leaving at t0. Then Dijkstra on an indexed binary heap (``where``: −1 never queued, −2 settled, else the
+    heap slot), edge e from node u timed c_e(t0 + T_u) (:func:`_edge_time`), read from ``tables`` (Kt, C, E)
+    (:func:`_edge_tables`, the same numbers) where it has them. ``samples`` (K, C, 2) are w at the lattice times
+    origin + (first + k)Δt; ``graph`` is :meth:`_Graph.arguments`. Returns 1 when a crossing goes past the
+    last sample (``hold`` False), else 0.
     """
-    nx, ny, origin_x, origin_y, hx, hy, offsets, unit, length, land, blocked, has_land, radius = graph
+    nx, ny, origin_x, origin_y, hx, hy, offsets, unit, length, land, blocked, has_land, radius, delta = graph
     n_cells = nx * ny
     n_samples = samples.shape[0]
-    t_last = t_start + (n_samples - 1) * dt
+    t_last = origin + (first + n_samples - 1) * dt
     u2 = speed * speed
     for c in range(n_cells):
         times[c] = np.inf
@@ -664,6 +710,7 @@ def _dijkstra(samples, t_start, dt, hold, t0, speed, graph, table, sources, sour
     size = 0
     if n_samples > 1 and t0 > t_last and not hold:
         return 1
+    k0, a0 = _departure_index(t0, first, origin, dt, n_samples)
     for s in range(sources.shape[0]):
         px = (sources[s, 0] - origin_x) / hx
         py = (sources[s, 1] - origin_y) / hy
@@ -682,23 +729,15 @@ def _dijkstra(samples, t_start, dt, hold, t0, speed, graph, table, sources, sour
                 if distance == 0.0:
                     tau = 0.0
                 else:
-                    tau = _crossing(samples, t_start, dt, hold, t0, 0.5 * (px + ix), 0.5 * (py + iy), nx, ny,
-                                    dx / distance, dy / distance, u2, distance)  # fmt: skip
+                    tau = _edge_time(samples, first, origin, dt, hold, k0, a0, 0.5 * (px + ix), 0.5 * (py + iy),
+                                     nx, ny, dx / distance, dy / distance, u2, distance)  # fmt: skip
                     if tau < 0.0:
                         return 1
                     if tau == np.inf:
                         continue
-                if tau < times[c]:
-                    times[c] = tau
-                    owner[c] = source_ids[s]
-                    if where[c] == -1:
-                        heap[size] = c
-                        size += 1
-                        _sift_up(heap, where, times, size - 1)
-                    else:
-                        _sift_up(heap, where, times, where[c])
+                size = _relax(c, tau, source_ids[s], times, owner, heap, where, size)
     n_edges = offsets.shape[0]
-    tabled = table.shape[0] > 0
+    n_tables = tables.shape[0]
     while size > 0:
         u = heap[0]
         size -= 1
@@ -711,123 +750,146 @@ def _dijkstra(samples, t_start, dt, hold, t0, speed, graph, table, sources, sour
         departure = t0 + tau_u
         if n_samples > 1 and departure > t_last and not hold:
             return 1
-        ix, iy = u % nx, u // nx
-        for e in range(n_edges):
-            if tabled:
-                crossing = table[u, e]
-                if crossing == np.inf:  # off the grid, over land or against the current
-                    continue
-                v = u + offsets[e, 1] * nx + offsets[e, 0]
-                if where[v] == -2:
-                    continue
-            else:
-                jx, jy = ix + offsets[e, 0], iy + offsets[e, 1]
-                if jx < 0 or jx >= nx or jy < 0 or jy >= ny:
-                    continue
-                v = jy * nx + jx
-                if where[v] == -2:
-                    continue
-                if has_land and blocked[u, e]:
-                    continue
-                crossing = _crossing(samples, t_start, dt, hold, departure, 0.5 * (ix + jx), 0.5 * (iy + jy), nx,
-                                     ny, unit[e, 0], unit[e, 1], u2, length[e])  # fmt: skip
-                if crossing < 0.0:
-                    return 1
+        source = owner[u]
+        k, a = _departure_index(departure, first, origin, dt, n_samples)
+        if n_tables > 0 and (n_samples == 1 or k + 1 < n_tables):
+            # The hot loop: crossing times from the tables, +inf off the grid or over land.
+            steady = n_samples == 1
+            for e in range(n_edges):
+                if steady:
+                    crossing = tables[0, u, e]
+                else:
+                    crossing = _blend(tables[k, u, e], tables[k + 1, u, e], a)
                 if crossing == np.inf:
                     continue
+                if crossing < 0.0:  # past the tabled samples: time it here (−1 again unless held)
+                    crossing = _edge_from(u, e, samples, first, origin, dt, hold, k, a, graph, u2)
+                    if crossing < 0.0:
+                        return 1
+                    if crossing == np.inf:
+                        continue
+                v = u + delta[e]
+                tau_v = tau_u + crossing
+                if tau_v < times[v]:  # tested here, not only in _relax: keeps the loop tight (3× faster)
+                    size = _relax(v, tau_v, source, times, owner, heap, where, size)
+            continue
+        for e in range(n_edges):
+            jx, jy = u % nx + offsets[e, 0], u // nx + offsets[e, 1]
+            if jx < 0 or jx >= nx or jy < 0 or jy >= ny:
+                continue
+            v = jy * nx + jx
+            if where[v] == -2 or (has_land and blocked[u, e]):
+                continue
+            crossing = _edge_from(u, e, samples, first, origin, dt, hold, k, a, graph, u2)
+            if crossing < 0.0:
+                return 1
+            if crossing == np.inf:
+                continue
             tau_v = tau_u + crossing
             if tau_v < times[v]:
-                times[v] = tau_v
-                owner[v] = owner[u]
-                if where[v] == -1:
-                    heap[size] = v
-                    size += 1
-                    _sift_up(heap, where, times, size - 1)
-                else:
-                    _sift_up(heap, where, times, where[v])
+                size = _relax(v, tau_v, source, times, owner, heap, where, size)
     return 0
 
 
-@njit
-def _edge_table(samples, speed, graph):
-    """(C, E) crossing time of every edge in the steady current ``samples`` (1, C, 2); +inf off the grid, over land
-    or where the track cannot be held. The same arithmetic as :func:`_dijkstra` without a table.
+@njit(inline="always")
+def _edge_from(u, e, samples, first, origin, dt, hold, k, a, graph, u2):
+    """c_e of the edge e from node u (on the grid, open), timed by :func:`_edge_time`."""
+    nx, ny, origin_x, origin_y, hx, hy, offsets, unit, length, land, blocked, has_land, radius, delta = graph
+    ix, iy = u % nx, u // nx
+    mx, my = ix + 0.5 * offsets[e, 0], iy + 0.5 * offsets[e, 1]
+    return _edge_time(samples, first, origin, dt, hold, k, a, mx, my, nx, ny, unit[e, 0], unit[e, 1], u2, length[e])
+
+
+@njit(inline="always")
+def _edge_table_row(samples, first, origin, dt, u2, graph, row, tables, r, u):
+    """``tables[r, u]``: each edge's crossing time from node u leaving at lattice row ``row`` (:func:`_crossing`,
+    ``hold`` False: −1 where it runs past the samples; in a steady current the crossing itself); +inf off the
+    grid, over land or where the track cannot be held. The arithmetic of :func:`_dijkstra` without tables.
     """
-    nx, ny, origin_x, origin_y, hx, hy, offsets, unit, length, land, blocked, has_land, radius = graph
-    n_edges = offsets.shape[0]
-    table = np.full((nx * ny, n_edges), np.inf)
-    u2 = speed * speed
-    for u in range(nx * ny):
-        ix, iy = u % nx, u // nx
-        for e in range(n_edges):
-            jx, jy = ix + offsets[e, 0], iy + offsets[e, 1]
-            if jx < 0 or jx >= nx or jy < 0 or jy >= ny or (has_land and blocked[u, e]):
-                continue
-            table[u, e] = _crossing(samples, 0.0, 1.0, True, 0.0, 0.5 * (ix + jx), 0.5 * (iy + jy), nx, ny,
+    nx, ny, origin_x, origin_y, hx, hy, offsets, unit, length, land, blocked, has_land, radius, delta = graph
+    steady = samples.shape[0] == 1
+    t_k = origin + (first + row) * dt
+    ix, iy = u % nx, u // nx
+    for e in range(offsets.shape[0]):
+        jx, jy = ix + offsets[e, 0], iy + offsets[e, 1]
+        if jx < 0 or jx >= nx or jy < 0 or jy >= ny or (has_land and blocked[u, e]):
+            tables[r, u, e] = np.inf
+            continue
+        mx, my = ix + 0.5 * offsets[e, 0], iy + 0.5 * offsets[e, 1]
+        tables[r, u, e] = _crossing(samples, first, origin, dt, steady, 0.0 if steady else t_k, mx, my, nx, ny,
                                     unit[e, 0], unit[e, 1], u2, length[e])  # fmt: skip
-    return table
+
+
+@njit(parallel=True)
+def _edge_tables(samples, first, origin, dt, speed, graph, rows, tables):
+    """Fill ``tables[r]`` (C, E) for each lattice row ``rows[r]`` (:func:`_edge_table_row`), one node per task
+    over the cores.
+    """
+    u2 = speed * speed
+    for r in range(rows.size):
+        for u in prange(graph[0] * graph[1]):
+            _edge_table_row(samples, first, origin, dt, u2, graph, rows[r], tables, r, u)
 
 
 @njit
 def _first_arrival_one(
-    b, samples, flow_of, t_start, dt, hold, t0, speed, graph, table, positions, times, owner, status
+    b, samples, first, flow_of, origin, dt, hold, tables, t0, speed, graph, positions, times, owner, status
 ):
     n_cells = times.shape[1]
     heap = np.empty(n_cells, dtype=np.int64)
     where = np.empty(n_cells, dtype=np.int64)
     ids = np.arange(positions.shape[1])
     f = flow_of[b]
-    status[b] = _dijkstra(
-        samples[f], t_start[f], dt, hold, t0[b], speed, graph, table, positions[b], ids, times[b], owner[b], heap, where
-    )
+    status[b] = _dijkstra(samples[f], first[f], origin, dt, hold, tables, t0[b], speed, graph, positions[b], ids,
+                          times[b], owner[b], heap, where)  # fmt: skip
 
 
 @njit
-def _first_arrival(samples, flow_of, t_start, dt, hold, t0, speed, graph, table, positions, times, owner, status):
+def _first_arrival(samples, first, flow_of, origin, dt, hold, tables, t0, speed, graph, positions, times, owner,
+                   status):  # fmt: skip
     """The multi-source pass of every copy b: ``times[b]`` (s after t0[b]) and ``owner[b]`` (−1: unreached).
 
-    Copy b reads the samples (F, K, C, 2) ``samples[flow_of[b]]`` taken from ``t_start[flow_of[b]]``.
+    Copy b reads the samples (F, K, C, 2) ``samples[flow_of[b]]``, whose first row is lattice index
+    ``first[flow_of[b]]``; ``tables`` (Kt, C, E) are shared (F = 1) or empty.
     """
     for b in range(positions.shape[0]):
         _first_arrival_one(
-            b, samples, flow_of, t_start, dt, hold, t0, speed, graph, table, positions, times, owner, status
+            b, samples, first, flow_of, origin, dt, hold, tables, t0, speed, graph, positions, times, owner, status
         )
 
 
 @njit(parallel=True)
-def _first_arrival_parallel(
-    samples, flow_of, t_start, dt, hold, t0, speed, graph, table, positions, times, owner, status
-):
+def _first_arrival_parallel(samples, first, flow_of, origin, dt, hold, tables, t0, speed, graph, positions, times,
+                            owner, status):  # fmt: skip
     """:func:`_first_arrival` with the copies spread over the cores (the same arithmetic per copy)."""
     for b in prange(positions.shape[0]):
         _first_arrival_one(
-            b, samples, flow_of, t_start, dt, hold, t0, speed, graph, table, positions, times, owner, status
+            b, samples, first, flow_of, origin, dt, hold, tables, t0, speed, graph, positions, times, owner, status
         )
 
 
 @njit
-def _per_source_one(i, samples, t_start, dt, hold, t0, speed, graph, table, sources, times, owner, status):
+def _per_source_one(i, samples, first, origin, dt, hold, tables, t0, speed, graph, sources, times, owner, status):
     n_cells = times.shape[1]
     heap = np.empty(n_cells, dtype=np.int64)
     where = np.empty(n_cells, dtype=np.int64)
     ids = np.full(1, i, dtype=np.int64)
-    status[i] = _dijkstra(
-        samples, t_start, dt, hold, t0, speed, graph, table, sources[i : i + 1], ids, times[i], owner[i], heap, where
-    )
+    status[i] = _dijkstra(samples, first, origin, dt, hold, tables, t0, speed, graph, sources[i : i + 1], ids,
+                          times[i], owner[i], heap, where)  # fmt: skip
 
 
 @njit
-def _per_source(samples, t_start, dt, hold, t0, speed, graph, table, sources, times, owner, status):
+def _per_source(samples, first, origin, dt, hold, tables, t0, speed, graph, sources, times, owner, status):
     """One single-source pass per vessel: ``times[i]`` (s after t0) from ``sources[i]``; ``samples`` (K, C, 2)."""
     for i in range(sources.shape[0]):
-        _per_source_one(i, samples, t_start, dt, hold, t0, speed, graph, table, sources, times, owner, status)
+        _per_source_one(i, samples, first, origin, dt, hold, tables, t0, speed, graph, sources, times, owner, status)
 
 
 @njit(parallel=True)
-def _per_source_parallel(samples, t_start, dt, hold, t0, speed, graph, table, sources, times, owner, status):
+def _per_source_parallel(samples, first, origin, dt, hold, tables, t0, speed, graph, sources, times, owner, status):
     """:func:`_per_source` with the vessels spread over the cores."""
     for i in prange(sources.shape[0]):
-        _per_source_one(i, samples, t_start, dt, hold, t0, speed, graph, table, sources, times, owner, status)
+        _per_source_one(i, samples, first, origin, dt, hold, tables, t0, speed, graph, sources, times, owner, status)
 
 
 # ------------------------------------------------------------------------------------------ samples of the current
@@ -869,36 +931,168 @@ def _velocity(flow: Any, state: FloatArray, points: FloatArray, t: FloatArray) -
     return w
 
 
-def _sample_copies(
-    grid: Grid, flow: Any, state: FloatArray, t_start: FloatArray, horizon: float, time_step: float, steady: bool
-) -> FloatArray:
-    """(F, K, C, 2) samples of w at t_start[f] + kΔt, K = 1 when steady, else ⌈horizon/Δt⌉ + 1."""
-    count = 1 if steady else int(math.ceil(horizon / time_step - 1e-9)) + 1
-    points = np.broadcast_to(grid.points, (t_start.size, grid.n_cells, 2))
-    samples = np.empty((t_start.size, max(count, 1 if steady else 2), grid.n_cells, 2))
-    for k in range(samples.shape[1]):
-        samples[:, k] = _velocity(flow, state, points, t_start + k * time_step)
-    return samples
+@dataclass(frozen=True)
+class _Flows:
+    """What the kernels read of the current: samples on the lattice t_k = origin + kΔt, and edge tables.
+
+    Attributes:
+        samples: (F, K, C, 2) m/s; flow f's row j is lattice index first[f] + j (K = 1: steady).
+        first: (F,) lattice index of each flow's first row.
+        origin: t of lattice index 0, s.
+        dt: Δt, s.
+        hold: past the last sample, hold it (else the kernels report the crossing, status 1).
+        tables: (Kt, C, E) crossing times leaving at lattice rows 0..Kt−1 of flow 0 (F = 1), or (0, 0, 0).
+    """
+
+    samples: FloatArray
+    first: IntArray
+    origin: float
+    dt: float
+    hold: bool
+    tables: FloatArray
+
+    def arguments(self, f: int) -> tuple[Any, ...]:
+        """The single-flow arguments of flow ``f`` (samples, first, origin, dt, hold, tables)."""
+        return (self.samples[f], int(self.first[f]), self.origin, self.dt, self.hold, self.tables)
 
 
-def _with_samples(
+_NO_TABLES = np.empty((0, 0, 0))
+
+
+class _FlowTables:
+    """One stateless current on one graph: its lattice samples and edge tables, kept between calls.
+
+    The samples at lattice index k are w(t = kΔt), one array per index, and table row k holds every edge's
+    crossing time leaving at kΔt: both depend on k alone, so a result never depends on what was kept. The rows
+    are built from the second call on (or the first, when it has as many passes as rows: the tables then cost no
+    more than timing the edges as the passes go), and the rows before the earliest departure are dropped.
+    """
+
+    def __init__(self, flow: Any, graph: _Graph, grid: Grid, speed: float, steady: bool, dt: float) -> None:
+        self.flow, self.graph, self.grid, self.speed, self.steady, self.dt = flow, graph, grid, speed, steady, dt
+        self.calls = 0
+        self.first = 0
+        self.samples = np.empty((0, grid.n_cells, 2))
+        self.tables = _NO_TABLES
+        self.complete = np.zeros(0, dtype=bool)  # per table row: no crossing ran past the samples
+
+    def flows(self, first: int, last: int, hold: bool, passes: int) -> _Flows:
+        """Samples of lattice indices first..last (one when steady) and, when worth it, the tables of rows
+        first..last − 1.
+        """
+        self.calls += 1
+        if self.steady:
+            first = last = 0
+        self._sample(first, last)
+        rows = 1 if self.steady else self.samples.shape[0] - 1
+        entries = rows * self.graph.n_cells * self.graph.offsets.shape[0]
+        if entries <= TABLE_BUDGET_ENTRIES and (self.calls >= 2 or passes >= (1 if self.steady else 2 * rows)):
+            self._table(rows)
+        else:
+            self.tables, self.complete = _NO_TABLES, np.zeros(0, dtype=bool)
+        return _Flows(self.samples[None], np.array([self.first]), 0.0, self.dt, hold, self.tables)
+
+    def _sample(self, first: int, last: int) -> None:
+        if first == self.first and last - first + 1 == self.samples.shape[0]:
+            return
+        have = np.arange(self.first, self.first + self.samples.shape[0])
+        need = np.arange(first, last + 1)
+        keep = np.isin(need, have)
+        samples = np.empty((need.size, self.grid.n_cells, 2))
+        if keep.any():
+            samples[keep] = self.samples[need[keep] - self.first]
+        points = self.grid.points[None]
+        state = np.zeros((1, 0))
+        for j in np.nonzero(~keep)[0]:
+            samples[j] = _velocity(self.flow, state, points, np.array([need[j] * self.dt]))[0]
+        shift = first - self.first
+        old_tables, old_complete = self.tables, self.complete
+        self.first, self.samples = first, samples
+        # Table rows still in range and complete survive the move; the others are rebuilt.
+        if old_tables.shape[0] and not self.steady:
+            rows = max(need.size - 1, 0)
+            tables = np.empty((rows,) + old_tables.shape[1:])
+            complete = np.zeros(rows, dtype=bool)
+            for r in range(rows):
+                source = r + shift
+                if 0 <= source < old_tables.shape[0] and old_complete[source]:
+                    tables[r], complete[r] = old_tables[source], True
+            self.tables, self.complete = tables, complete
+
+    def _table(self, rows: int) -> None:
+        if self.tables.shape[0] != rows:
+            self.tables = np.empty((rows, self.graph.n_cells, self.graph.offsets.shape[0]))
+            self.complete = np.zeros(rows, dtype=bool)
+        todo = np.nonzero(~self.complete)[0].astype(np.int64)
+        if todo.size:
+            built = np.empty((todo.size,) + self.tables.shape[1:])
+            # Always over the cores: rare (once, or once per Δt), and each entry is computed alone (deterministic).
+            _edge_tables(self.samples, self.first, 0.0, self.dt, self.speed, self.graph.arguments(), todo, built)
+            self.tables[todo] = built
+            self.complete[todo] = ~np.any(built < 0.0, axis=(1, 2))
+
+
+#: Kept currents (:class:`_FlowTables`) and graphs, most recent last; a few, as an env has one of each.
+_FLOW_CACHE: OrderedDict[tuple[Any, ...], _FlowTables] = OrderedDict()
+_GRAPH_CACHE: OrderedDict[tuple[Any, ...], _Graph] = OrderedDict()
+CACHE_ENTRIES = 4
+
+
+def _remember(cache: OrderedDict[tuple[Any, ...], Any], key: tuple[Any, ...], value: Any) -> Any:
+    cache[key] = value
+    while len(cache) > CACHE_ENTRIES:
+        cache.popitem(last=False)
+    return value
+
+
+def _graph(grid: Grid, land: BoolArray | None, radius: int) -> _Graph:
+    """The graph of ``grid`` with ``land`` and stencil ``radius`` (kept: an env asks for the same one each step)."""
+    mask = None if land is None else np.asarray(land)
+    key = (grid, radius, None if mask is None else (mask.shape, mask.dtype.str, mask.tobytes()))
+    if key in _GRAPH_CACHE:
+        _GRAPH_CACHE.move_to_end(key)
+        return _GRAPH_CACHE[key]
+    return _remember(_GRAPH_CACHE, key, _Graph.build(grid, mask, radius))
+
+
+def _flow_tables(flow: Any, graph: _Graph, grid: Grid, speed: float, steady: bool, dt: float) -> _FlowTables:
+    key = (id(flow), id(graph), speed, steady, dt)
+    entry = _FLOW_CACHE.get(key)
+    if entry is not None and entry.flow is flow and entry.graph is graph:
+        _FLOW_CACHE.move_to_end(key)
+        return entry
+    return _remember(_FLOW_CACHE, key, _FlowTables(flow, graph, grid, speed, steady, dt))
+
+
+def _solve(
     grid: Grid,
+    graph: _Graph,
     flow: Flow,
     current_state: FloatArray | None,
     t: FloatArray,
     speed: float,
     config: ReachConfig,
-    run: Callable[[FloatArray, FloatArray, float, bool, IntArray], IntArray],
+    passes: int,
+    run: Callable[[_Flows, IntArray], IntArray],
 ) -> None:
-    """Sample ``flow`` for the copies departing at ``t`` (B,) and call ``run(samples, t_start, dt, hold, copies)``,
-    again with twice the horizon for the copies it reports past the last sample (status 1).
+    """Sample ``flow`` for the copies departing at ``t`` (B,) and call ``run(flows, copies)``, again with twice
+    the horizon for the copies it reports past the last sample (status 1).
+
+    A current without a state (every copy sees the same one) is sampled on the absolute lattice kΔt and kept
+    with its tables (:class:`_FlowTables`) when it is a :class:`~flowcov_env.currents.CurrentField`; a current
+    with a state is sampled per copy on the same lattice, from the index just before the copy's departure.
     """
+    from flowcov_env.currents import CurrentField
+
     batch = t.size
     if isinstance(flow, GridFlow):
         samples = flow.velocity[None]
         if samples.shape[2] != grid.n_cells:
             raise ValueError(f"GridFlow has {samples.shape[2]} points, the grid {grid.n_cells}")
-        run(samples, np.array([flow.t_start]), flow.time_step, True, np.arange(batch))
+        run(
+            _Flows(samples, np.zeros(1, dtype=np.int64), flow.t_start, flow.time_step, True, _NO_TABLES),
+            np.arange(batch),
+        )
         return
     state = np.zeros((batch, 0)) if current_state is None else np.asarray(current_state, dtype=np.float64)
     if state.ndim == 1:
@@ -906,68 +1100,92 @@ def _with_samples(
     steady = _is_steady(flow, config)
     dt = _time_step(flow, grid, speed, config)
     horizon = config.horizon if config.horizon is not None else _crossing_time(grid, speed)
-    shared = state.shape[-1] == 0 and bool(np.all(t == t[0]))  # every copy sees the same current
+    stateless = state.shape[-1] == 0
+    entry = _flow_tables(flow, graph, grid, speed, steady, dt) if stateless and isinstance(flow, CurrentField) else None
     pending = np.arange(batch)
     for doubling in range(config.max_doublings + 1):
         hold = steady or doubling == config.max_doublings
-        count = 1 if steady else int(math.ceil(horizon / dt - 1e-9)) + 1
-        per_copy = count * grid.n_cells * 16
-        chunk = pending.size if shared else max(1, SAMPLE_BUDGET_BYTES // per_copy)
+        starts = np.floor(t[pending] / dt).astype(np.int64)
+        span = int(math.ceil(horizon / dt - 1e-9)) + 1  # rows past a departure's own index
         again = []
-        for first in range(0, pending.size, chunk):
-            copies = pending[first : first + chunk]
-            if shared:
-                samples = _sample_copies(grid, flow, state[:1], t[:1], horizon, dt, steady)
-                t_start = t[:1].copy()
+        if stateless:
+            first, last = int(starts.min()), int(starts.max()) + span
+            if entry is not None:
+                flows = entry.flows(first, last, hold, passes)
             else:
-                samples = _sample_copies(grid, flow, state[copies], t[copies], horizon, dt, steady)
-                t_start = t[copies].copy()
-            status = run(samples, t_start, dt, hold, copies)
-            again.append(copies[np.asarray(status) != 0])
-        pending = np.concatenate(again) if again else pending[:0]
+                flows = _lattice_samples(
+                    grid, flow, state[:1], np.array([first]), 1 if steady else last - first + 1, dt, hold
+                )
+            status = run(flows, pending)
+            again.append(pending[np.asarray(status) != 0])
+        else:
+            count = 1 if steady else span + 1
+            chunk = max(1, SAMPLE_BUDGET_BYTES // (count * grid.n_cells * 16))
+            for begin in range(0, pending.size, chunk):
+                copies = pending[begin : begin + chunk]
+                flows = _lattice_samples(grid, flow, state[copies], starts[begin : begin + chunk], count, dt, hold)
+                status = run(flows, copies)
+                again.append(copies[np.asarray(status) != 0])
+        pending = np.concatenate(again)
         if not pending.size:
             return
         horizon *= 2.0
+
+
+def _lattice_samples(
+    grid: Grid, flow: Any, state: FloatArray, first: IntArray, count: int, dt: float, hold: bool
+) -> _Flows:
+    """Flow f's w at lattice indices first[f]..first[f] + count − 1 (times kΔt), without tables."""
+    points = np.broadcast_to(grid.points, (first.size, grid.n_cells, 2))
+    samples = np.empty((first.size, count, grid.n_cells, 2))
+    for k in range(count):
+        samples[:, k] = _velocity(flow, state, points, (first + k) * dt)
+    return _Flows(samples, first.astype(np.int64), 0.0, dt, hold, _NO_TABLES)
 
 
 # ------------------------------------------------------------------------------------------------ the statistics
 
 
 def _statistics(
-    owner: IntArray, times: FloatArray, speed: float, density: FloatArray, grid: Grid, positions: FloatArray
-) -> CellStatistics:
-    """Masses, centroids and costs (U·T)² of the cells ``owner`` (B, C) draws, as ``cell_statistics`` sums them."""
+    owner: IntArray, times: FloatArray, speed: float, density: FloatArray, graph: _Graph, positions: FloatArray,
+    cell_area: float,
+) -> CellStatistics:  # fmt: skip
+    """Masses, centroids and costs (U·T)² of the cells ``owner`` (B, C) draws (:func:`_cell_sums`)."""
     batch, n = positions.shape[:2]
-    density = np.asarray(density, dtype=np.float64)
     per_vessel = density.ndim == 3
-    if density.shape not in ((batch, grid.n_cells), (batch, n, grid.n_cells)):
-        raise ValueError(f"density must have shape (B, C) or (B, n, C), got {density.shape}")
-    reachable = owner >= 0
-    safe = np.where(reachable, owner, 0)
-    if per_vessel:
-        weight = np.take_along_axis(density, safe[:, None, :], axis=1)[:, 0, :]
-    else:
-        weight = density
-    weight = np.where(reachable, weight, 0.0) * grid.cell_area
-    cost = np.where(reachable, (speed * np.where(reachable, times, 0.0)) ** 2, 0.0)
-    index = (safe + n * np.arange(batch)[:, None]).ravel()
-
-    def per_cell(values: FloatArray) -> FloatArray:
-        return np.bincount(index, weights=values.ravel(), minlength=batch * n).reshape(batch, n)
-
-    points = grid.points
-    masses = per_cell(weight)
-    first = np.stack([per_cell(weight * points[:, 0]), per_cell(weight * points[:, 1])], axis=-1)
+    density = np.ascontiguousarray(density.reshape(batch, n if per_vessel else 1, -1))
+    masses = np.zeros((batch, n))
+    first = np.zeros((batch, n, 2))
+    costs = np.zeros((batch, n))
+    unreachable = np.zeros(batch)
+    _cell_sums(owner, times, speed, density, graph.arguments(), cell_area, masses, first, costs, unreachable)
     with np.errstate(divide="ignore", invalid="ignore"):
         centroids = np.where(masses[..., None] > 0.0, first / masses[..., None], positions)
-    if per_vessel:
-        unreachable = np.zeros(batch)
-    else:
-        unreachable = np.where(reachable, 0.0, density).sum(axis=-1) * grid.cell_area
     return CellStatistics(
         labels=owner.copy(),
         masses=masses,
         centroids=centroids,
-        cell_costs=per_cell(weight * cost),
-        unreachable_mass=unreachable,
+        cell_costs=costs,
+        unreachable_mass=np.zeros(batch) if per_vessel else unreachable,
     )
+
+
+@njit
+def _cell_sums(owner, times, speed, density, graph, cell_area, masses, first, costs, unreachable):
+    """Per copy and vessel: M_i = Σ φ ΔA, Σ q φ ΔA and Σ (U·T)² φ ΔA over the points ``owner`` gives it, and
+    Σ φ ΔA over the points nobody reaches; ``density`` (B, 1 or n, C).
+    """
+    nx, ny, origin_x, origin_y, hx, hy = graph[:6]
+    per_vessel = density.shape[1] > 1
+    for b in range(owner.shape[0]):
+        for c in range(owner.shape[1]):
+            i = owner[b, c]
+            if i < 0:
+                unreachable[b] += density[b, 0, c] * cell_area
+                continue
+            weight = density[b, i if per_vessel else 0, c] * cell_area
+            cost = speed * times[b, c]
+            masses[b, i] += weight
+            first[b, i, 0] += weight * (origin_x + (c % nx) * hx)
+            first[b, i, 1] += weight * (origin_y + (c // nx) * hy)
+            costs[b, i] += weight * cost * cost
