@@ -1,13 +1,26 @@
-"""Drawing the coverage state with matplotlib: partition, density, vessels, tracks, current, Voronoi edges.
+"""Drawing the coverage state with matplotlib: partition, density, vessels, tracks, current, land, Voronoi edges.
 
 :func:`draw_coverage` draws onto any axes (the evaluation's figures reuse it); :class:`CoverageRenderer`
 holds one figure per environment for ``rgb_array`` and ``human`` rendering, made once and updated in place
 each frame. Warped cell edges are solid, the standard (Euclidean) Voronoi edges of the same positions dashed,
 as in the paper's Fig. 2 and Fig. 6.
+
+The current: a spatially uniform w(t) is drawn as a few arrows along its direction; a spatial field w(q, t)
+(``current.is_uniform`` False) as a coarse quiver of :data:`ARROWS_PER_SIDE` arrows a side (:func:`arrow_lattice`)
+of w at the frame's time, their length in proportion to the speed and coloured by it with cmocean's ``speed``
+map, or (:func:`draw_coverage` with ``streamlines=True``, for a steady field) as streamlines. Land (the
+scenario's mask, drawn from the current's ``land(points)`` at a finer resolution where it has one,
+:func:`land_image`) is solid :data:`LAND_RGB` over the cells and their edges, under the arrows and vessels.
+
+Ocean fields use the cmocean colour maps (:func:`ocean_colormap`; Thyng et al. 2016) when the optional ``cmocean``
+package is installed (the ``eval`` and ``test`` extras), and matplotlib's nearest stand-ins otherwise; nothing
+imports cmocean before an ocean field is drawn.
 """
 
 from __future__ import annotations
 
+import warnings
+from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
 import matplotlib
@@ -19,20 +32,116 @@ from flowcov_env.partition import Grid, assign_cells
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
+    from matplotlib.colors import Colormap
+    from matplotlib.quiver import Quiver
 
     from flowcov_env.env import FlowCoverageEnv
 
 FloatArray = NDArray[np.float64]
 
 __all__ = [
+    "ARROWS_PER_SIDE",
+    "LAND_RGB",
     "draw_coverage",
     "CoverageRenderer",
+    "ocean_colormap",
+    "speed_colormap",
+    "arrow_lattice",
+    "land_image",
+    "land_rgba",
     "euclidean_labels",
     "vessel_colours",
     "cell_colours",
     "label_edges",
     "voronoi_ridges",
 ]
+
+#: Arrows along the longer side of Q in a spatial current's quiver (fewer along a shorter side, same spacing).
+ARROWS_PER_SIDE = 14
+
+#: The colour of land, uint8 RGB (a sand tint, far from every cell tint and from the speed map's greens).
+LAND_RGB: tuple[int, int, int] = (222, 207, 168)
+
+#: matplotlib's nearest stand-ins for the cmocean maps used here, when cmocean is not installed.
+_FALLBACK_COLORMAPS = {"speed": "YlGn", "dense": "PuBu", "amp": "Reds", "deep": "YlGnBu", "balance": "RdBu_r"}
+
+#: The speed map from this fraction up: its palest yellows vanish on the pale cell tints.
+_SPEED_FLOOR = 0.3
+
+#: A spatial current's arrow at the top speed is this many lattice spacings long (neighbours do not touch).
+_ARROW_REACH = 0.9
+
+
+def ocean_colormap(name: str) -> Colormap:
+    """The cmocean colour map ``name`` (``"speed"``, ``"dense"``, ``"amp"``, ``"deep"`` or ``"balance"``), or
+    matplotlib's stand-in for it (``YlGn``, ``PuBu``, ``Reds``, ``YlGnBu``, ``RdBu_r``) without cmocean.
+    """
+    from matplotlib import colormaps
+
+    if name not in _FALLBACK_COLORMAPS:
+        raise ValueError(f"unknown ocean colour map {name!r}; known: {sorted(_FALLBACK_COLORMAPS)}")
+    try:
+        with warnings.catch_warnings():  # cmocean 4.0 registers its maps in a way matplotlib 3.11 deprecates
+            warnings.simplefilter("ignore", DeprecationWarning)
+            import cmocean  # optional: imported only when an ocean field is drawn
+    except ImportError:
+        return colormaps[_FALLBACK_COLORMAPS[name]]
+    return getattr(cmocean.cm, name)
+
+
+def speed_colormap() -> Colormap:
+    """The colours of current speed: :func:`ocean_colormap` ``"speed"`` from its 30 % up (0 → that colour)."""
+    from matplotlib.colors import ListedColormap
+
+    base = ocean_colormap("speed")
+    return ListedColormap(base(np.linspace(_SPEED_FLOOR, 1.0, 256)), name=f"{base.name}_upper")
+
+
+def arrow_lattice(
+    region: tuple[float, float, float, float], per_side: int = ARROWS_PER_SIDE
+) -> tuple[FloatArray, float]:
+    """The midpoints (P, 2) m of a lattice over ``region`` with ``per_side`` points along its longer side and as
+    many along the other as keep the spacing, and that spacing (the smaller of the two), m.
+    """
+    x_min, x_max, y_min, y_max = region
+    width, height = x_max - x_min, y_max - y_min
+    step = max(width, height) / per_side
+    nx, ny = max(1, round(width / step)), max(1, round(height / step))
+    xs = x_min + (np.arange(nx) + 0.5) * width / nx
+    ys = y_min + (np.arange(ny) + 0.5) * height / ny
+    return np.stack(np.meshgrid(xs, ys), axis=-1).reshape(-1, 2), min(width / nx, height / ny)
+
+
+def land_image(
+    grid: Grid, current: object = None, factor: int = 1, land: NDArray[np.bool_] | None = None
+) -> NDArray[np.bool_] | None:
+    """Land on a raster ``factor`` times finer than ``grid`` ((factor·cells_y, factor·cells_x) bool, rows from
+    y_min up), or None where the grid has none.
+
+    The grid's mask is ``land`` ((C,) bool, e.g. :attr:`flowcov_env.core.StepModel.land`) or else the
+    current's ``land_mask(grid)``; the raster is the current's ``land(points)`` at its pixels' centres when the
+    current has one (a coast finer than the grid's), else the grid mask repeated.
+    """
+    if land is None and callable(getattr(current, "land_mask", None)):
+        land = np.asarray(current.land_mask(grid), dtype=np.bool_)  # type: ignore[attr-defined]
+    if land is None or not np.any(land):
+        return None
+    rows, cols = grid.cells_y * factor, grid.cells_x * factor
+    test = getattr(current, "land", None)
+    if not callable(test):
+        image = np.asarray(land, dtype=np.bool_).reshape(grid.cells_y, grid.cells_x)
+        return np.repeat(np.repeat(image, factor, axis=0), factor, axis=1)
+    x_min, x_max, y_min, y_max = grid.region
+    xs = x_min + (np.arange(cols) + 0.5) * (x_max - x_min) / cols
+    ys = y_min + (np.arange(rows) + 0.5) * (y_max - y_min) / rows
+    return np.asarray(test(np.stack(np.meshgrid(xs, ys), axis=-1)), dtype=np.bool_).reshape(rows, cols)
+
+
+def land_rgba(mask: NDArray[np.bool_]) -> NDArray[np.uint8]:
+    """RGBA uint8 of a land raster: opaque :data:`LAND_RGB` on land, transparent at sea."""
+    rgba = np.zeros((*mask.shape, 4), np.uint8)
+    rgba[mask] = (*LAND_RGB, 255)
+    return rgba
 
 
 def euclidean_labels(grid: Grid, positions: FloatArray) -> NDArray[np.int64]:
@@ -52,6 +161,10 @@ def _cell_edges(ax: Axes, grid: Grid, labels: NDArray[np.int64], n: int, **style
             ax.contour(xs, ys, mask, levels=[0.5], **style)
 
 
+#: What :func:`draw_coverage` takes as the current: a uniform w (2,) m/s, or w at points (P, 2) m → (P, 2) m/s.
+CurrentSample = FloatArray | Callable[[FloatArray], FloatArray]
+
+
 def draw_coverage(
     ax: Axes,
     grid: Grid,
@@ -60,10 +173,13 @@ def draw_coverage(
     positions: FloatArray,
     headings: FloatArray | None = None,
     tracks: FloatArray | None = None,
-    current: FloatArray | None = None,
+    current: CurrentSample | None = None,
     centroids: FloatArray | None = None,
     show_standard: bool = True,
     vessel_size: float | None = None,
+    land: NDArray[np.bool_] | None = None,
+    streamlines: bool = False,
+    current_scale: float | None = None,
 ) -> None:
     """Draw one coverage state.
 
@@ -72,9 +188,17 @@ def draw_coverage(
         labels: (C,) owner per grid point (the scenario's partition; solid edges).
         positions: (n, 2) m; headings (n,) rad draw the vessels as arrowheads.
         tracks: (T, n, 2) past positions.
-        current: (2,) a uniform current (m/s), drawn as arrows.
+        current: (2,) a uniform current (m/s), drawn as a few arrows along it; or a spatial field at the drawn
+            time, a function of points (P, 2) m returning w (P, 2) m/s, drawn as a quiver of
+            :data:`ARROWS_PER_SIDE` arrows a side, or as streamlines (``streamlines``, for a steady field),
+            coloured by speed (:func:`speed_colormap`).
         centroids: (n, 2) cell centroids (crosses).
         show_standard: dashed standard Voronoi edges of the same positions.
+        land: land drawn solid over the cells: the grid's mask (C,) bool, or a raster over the region
+            (rows, cols) bool, rows from y_min up (:func:`land_image`).
+        streamlines: draw a spatial ``current`` as streamlines (matplotlib's streamplot) instead of arrows.
+        current_scale: the speed (m/s) at the top of the colour map, its arrows 0.9 lattice spacings long
+            (default: the largest drawn; pass the field's peak to compare panels).
     """
     from matplotlib import colormaps
 
@@ -90,22 +214,13 @@ def draw_coverage(
     _cell_edges(ax, grid, labels, n, colors="k", linewidths=1.0)
     if show_standard:
         _cell_edges(ax, grid, euclidean_labels(grid, positions), n, colors="k", linewidths=0.8, linestyles="dashed")
-    if tracks is not None and len(tracks) > 1:
-        for i in range(n):
-            ax.plot(tracks[:, i, 0], tracks[:, i, 1], "-", color=colours[i], lw=1.2, alpha=0.9)
-            ax.plot(tracks[0, i, 0], tracks[0, i, 1], "o", mfc="none", mec=colours[i], ms=4)
-    size = vessel_size or 0.025 * max(x_max - x_min, y_max - y_min)
-    if headings is None:
-        ax.plot(positions[:, 0], positions[:, 1], "o", color="k", ms=5)
-    else:
-        for i in range(n):
-            c, s = np.cos(headings[i]), np.sin(headings[i])
-            body = np.array([[1.0, 0.0], [-0.6, 0.5], [-0.3, 0.0], [-0.6, -0.5]]) * size
-            rotated = body @ np.array([[c, s], [-s, c]]) + positions[i]
-            ax.fill(rotated[:, 0], rotated[:, 1], facecolor=colours[i], edgecolor="k", lw=0.8, zorder=5)
-    if centroids is not None:
-        ax.plot(centroids[:, 0], centroids[:, 1], "x", color="k", ms=5, mew=1.2, zorder=6)
-    if current is not None and np.any(current != 0):
+    if land is not None and np.any(land):
+        raster = land.reshape(grid.cells_y, grid.cells_x) if land.ndim == 1 else land
+        # over the cells and their edges (a Euclidean partition's edges cross land), under the flow and vessels
+        ax.imshow(land_rgba(raster), origin="lower", extent=extent, interpolation="nearest", zorder=2.2)
+    if callable(current):
+        _draw_field(ax, grid, current, land, streamlines, current_scale)
+    elif current is not None and np.any(current != 0):
         xs = np.linspace(x_min, x_max, 7)[1:-1]
         ys = np.linspace(y_min, y_max, 7)[1:-1]
         gx, gy = np.meshgrid(xs, ys)
@@ -119,11 +234,92 @@ def draw_coverage(
             angles="xy",
             width=0.004,
         )
+    if tracks is not None and len(tracks) > 1:
+        for i in range(n):
+            ax.plot(tracks[:, i, 0], tracks[:, i, 1], "-", color=colours[i], lw=1.2, alpha=0.9, zorder=3)
+            ax.plot(tracks[0, i, 0], tracks[0, i, 1], "o", mfc="none", mec=colours[i], ms=4, zorder=3)
+    size = vessel_size or 0.025 * max(x_max - x_min, y_max - y_min)
+    if headings is None:
+        ax.plot(positions[:, 0], positions[:, 1], "o", color="k", ms=5, zorder=5)
+    else:
+        for i in range(n):
+            c, s = np.cos(headings[i]), np.sin(headings[i])
+            body = np.array([[1.0, 0.0], [-0.6, 0.5], [-0.3, 0.0], [-0.6, -0.5]]) * size
+            rotated = body @ np.array([[c, s], [-s, c]]) + positions[i]
+            ax.fill(rotated[:, 0], rotated[:, 1], facecolor=colours[i], edgecolor="k", lw=0.8, zorder=5)
+    if centroids is not None:
+        ax.plot(centroids[:, 0], centroids[:, 1], "x", color="k", ms=5, mew=1.2, zorder=6)
     ax.set_xlim(x_min, x_max)
     ax.set_ylim(y_min, y_max)
     ax.set_aspect("equal")
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
+
+
+def _draw_field(
+    ax: Axes,
+    grid: Grid,
+    velocity: Callable[[FloatArray], FloatArray],
+    land: NDArray[np.bool_] | None,
+    streamlines: bool,
+    scale: float | None,
+) -> None:
+    """A spatial current on ``ax``: arrows at :func:`arrow_lattice`'s points or streamlines on a 48-a-side
+    mesh, coloured by speed; none on land (``land`` as in :func:`draw_coverage`).
+    """
+    from matplotlib.colors import Normalize
+
+    region = grid.region
+    x_min, x_max, y_min, y_max = region
+    if streamlines:
+        # streamplot needs an evenly spaced mesh; 48 a side resolves a gyre or a vortex core at no cost
+        xs, ys = np.linspace(x_min, x_max, 48), np.linspace(y_min, y_max, 48)
+        points = np.stack(np.meshgrid(xs, ys), axis=-1).reshape(-1, 2)
+    else:
+        points, spacing = arrow_lattice(region)
+    w = np.asarray(velocity(points), dtype=np.float64).reshape(-1, 2)
+    ashore = _land_at(land, grid, points) | ~np.all(np.isfinite(w), axis=-1)
+    speed = np.hypot(w[:, 0], w[:, 1])
+    peak = scale if scale is not None and np.isfinite(scale) and scale > 0 else float(np.max(speed[~ashore], initial=0))
+    norm = Normalize(0.0, peak if peak > 0 else 1.0)
+    if streamlines:
+        shape = (len(ys), len(xs))
+        u, v, c = (np.ma.masked_array(a.reshape(shape), ashore.reshape(shape)) for a in (w[:, 0], w[:, 1], speed))
+        ax.streamplot(
+            xs, ys, u, v, color=c, cmap=speed_colormap(), norm=norm, density=1.1, linewidth=0.9, arrowsize=0.8,
+            zorder=2.4,
+        )  # fmt: skip
+        return
+    keep = ~ashore
+    if not keep.any():
+        return
+    ax.quiver(
+        points[keep, 0],
+        points[keep, 1],
+        w[keep, 0],
+        w[keep, 1],
+        speed[keep],
+        cmap=speed_colormap(),
+        norm=norm,
+        angles="xy",
+        scale_units="xy",
+        scale=norm.vmax / (_ARROW_REACH * spacing),
+        width=0.0035,
+        minlength=0.0,  # a still point draws nothing, not a dot
+        zorder=2.4,
+    )
+
+
+def _land_at(land: NDArray[np.bool_] | None, grid: Grid, points: FloatArray) -> NDArray[np.bool_]:
+    """Whether each of ``points`` (P, 2) m falls on a land pixel of ``land`` (as in :func:`draw_coverage`)."""
+    if land is None:
+        return np.zeros(len(points), dtype=np.bool_)
+    raster = land.reshape(grid.cells_y, grid.cells_x) if land.ndim == 1 else land
+    rows, cols = raster.shape
+    x_min, x_max, y_min, y_max = grid.region
+    col = np.clip(((points[:, 0] - x_min) / (x_max - x_min) * cols).astype(np.intp), 0, cols - 1)
+    row = np.clip(((points[:, 1] - y_min) / (y_max - y_min) * rows).astype(np.intp), 0, rows - 1)
+    return raster[row, col]
 
 
 def vessel_colours(n: int) -> FloatArray:
@@ -215,17 +411,38 @@ class _Upsampler:
 class _RegionRaster(Artist):
     """An RGBA raster (rows from y_min up) over the axes' data limits, resized to the axes' pixels by
     nearest neighbour in numpy and blended unscaled: no resampling nor colour mapping by matplotlib.
+
+    A ``static`` raster (land: set once) keeps its resized pixels between frames, cut to the box of its
+    non-transparent ones, so a frame blends only that box.
     """
 
-    def __init__(self, rgba: NDArray[np.uint8]) -> None:
+    def __init__(self, rgba: NDArray[np.uint8], static: bool = False) -> None:
         super().__init__()
         self._rgba = rgba
+        self._static = static
         self._key: tuple[int, ...] | None = None
         self._take: NDArray[np.intp] = np.zeros(0, np.intp)
+        self._placed: tuple[int, int, NDArray[np.uint8] | None] | None = None
 
     def set_data(self, rgba: NDArray[np.uint8]) -> None:
         self._rgba = np.ascontiguousarray(rgba, dtype=np.uint8)
+        self._placed = None
         self.stale = True
+
+    def _pixels(self, width: int, height: int) -> tuple[int, int, NDArray[np.uint8] | None]:
+        """(column offset, row offset, pixels) to blend at the axes' lower left corner (None: nothing)."""
+        if self._placed is not None:
+            return self._placed
+        pixels = self._rgba.view(np.uint32).reshape(-1).take(self._take).view(np.uint8).reshape(height, width, 4)
+        if not self._static:
+            return 0, 0, pixels
+        rows, cols = np.nonzero(pixels[..., 3].any(axis=1))[0], np.nonzero(pixels[..., 3].any(axis=0))[0]
+        if rows.size == 0:
+            self._placed = (0, 0, None)
+        else:
+            crop = pixels[rows[0] : rows[-1] + 1, cols[0] : cols[-1] + 1]
+            self._placed = (int(cols[0]), int(rows[0]), np.ascontiguousarray(crop))
+        return self._placed
 
     def draw(self, renderer: Any) -> None:
         if not self.get_visible() or self.axes is None:
@@ -243,11 +460,13 @@ class _RegionRaster(Artist):
             y = ((np.arange(height) + 0.5) * rows / height).astype(np.intp)  # Agg takes the bottom row first
             self._take = (y[:, None] * cols + x[None, :]).ravel()
             self._key = key
-        pixels = self._rgba.view(np.uint32).reshape(-1).take(self._take).view(np.uint8).reshape(height, width, 4)
-        gc = renderer.new_gc()
-        gc.set_clip_rectangle(ax.bbox)
-        renderer.draw_image(gc, left, bottom, pixels)
-        gc.restore()
+            self._placed = None
+        column, row, pixels = self._pixels(width, height)
+        if pixels is not None:
+            gc = renderer.new_gc()
+            gc.set_clip_rectangle(ax.bbox)
+            renderer.draw_image(gc, left + column, bottom + row, pixels)
+            gc.restore()
         self.stale = False
 
 
@@ -336,12 +555,22 @@ class CoverageRenderer:
     artists over them with Agg. A window (``interactive``) is redrawn whole and paced at the env's
     ``render_fps``. A frame shows the partition (each cell a tint of its vessel's colour, white where no
     vessel reaches), φ as deep-blue shading, the warped cell edges (solid), the standard Voronoi edges of the
-    same positions (dashed), the current's direction (arrows), the last ``track_length`` positions (a circle
-    at the oldest), the vessels as arrowheads along their headings, the cell centroids (crosses), and the
-    time, H/H_ref and |w| above.
+    same positions (dashed), land (solid :data:`LAND_RGB`, over the cells), the current, the last
+    ``track_length`` positions (a circle at the oldest), the vessels as arrowheads along their headings, the
+    cell centroids (crosses), and the time, H/H_ref and |w| above.
+
+    The current: a uniform w(t) as 5 × 5 arrows of one length along its direction (|w| in the title); a spatial
+    field w(q, t) as one quiver at :func:`arrow_lattice`'s points off land (``arrow_points``), w at the frame's
+    time, updated each frame, each arrow's length in proportion to its speed (the field's peak over an episode,
+    ``current.max_speed``, 0.9 spacings long) and coloured by it (:func:`speed_colormap`; the largest in the title).
+    Land is one static raster, made once.
 
     Attributes:
         axes: the one axes.
+        arrows: the current's quiver (a uniform current's: unit vectors; a spatial one's: w in m/s at
+            ``arrow_points``).
+        arrow_points: (P, 2) m, where a spatial current's arrows stand (None for a uniform current).
+        land: the land raster, (factor·cells_y, factor·cells_x) bool, rows from y_min up (None without land).
         factor: fine pixels per grid point along each axis of the partition image.
         fine_labels: the last frame's owners of the fine pixels, (factor·cells_y, factor·cells_x), rows
             from y_min up (−1: unreachable).
@@ -392,24 +621,37 @@ class CoverageRenderer:
         ax.add_artist(self._raster)
         (self._edges,) = ax.plot([], [], "-", color="k", lw=1.0, zorder=2)
         (self._standard,) = ax.plot([], [], "--", color="k", lw=0.8, zorder=2)
-        xs = np.linspace(x_min, x_max, 7)[1:-1]
-        ys = np.linspace(y_min, y_max, 7)[1:-1]
-        gx, gy = np.meshgrid(xs, ys)
-        self._arrows = ax.quiver(
-            gx,
-            gy,
-            np.ones_like(gx),
-            np.zeros_like(gy),
-            angles="xy",
-            scale_units="xy",
-            scale=18.0 / span,
-            width=0.004,
-            color="white",
-            edgecolor=deep,
-            linewidth=0.6,
-            alpha=0.85,
-            zorder=3,
-        )
+        current = env.config.current
+        self.land = land_image(grid, current, self.factor, land=env.simulation.model.land)
+        self._land: _RegionRaster | None = None
+        if self.land is not None:
+            self._land = _RegionRaster(land_rgba(self.land), static=True)
+            self._land.set_zorder(2.5)  # over the cells and their edges, under the current and the vessels
+            ax.add_artist(self._land)
+        self._spatial = not current.is_uniform
+        self.arrow_points: FloatArray | None = None
+        self.arrows: Quiver
+        if self._spatial:
+            self.arrows = self._field_arrows(env, self.land)
+        else:
+            xs = np.linspace(x_min, x_max, 7)[1:-1]
+            ys = np.linspace(y_min, y_max, 7)[1:-1]
+            gx, gy = np.meshgrid(xs, ys)
+            self.arrows = ax.quiver(
+                gx,
+                gy,
+                np.ones_like(gx),
+                np.zeros_like(gy),
+                angles="xy",
+                scale_units="xy",
+                scale=18.0 / span,
+                width=0.004,
+                color="white",
+                edgecolor=deep,
+                linewidth=0.6,
+                alpha=0.85,
+                zorder=3,
+            )
         self._track_halo = LineCollection([], colors="white", linewidths=2.6, alpha=0.7, zorder=3.5)
         self._tracks = LineCollection([], colors=self.colours, linewidths=1.2, zorder=3.6)
         self._starts = ax.scatter(
@@ -433,7 +675,8 @@ class CoverageRenderer:
             self._raster,
             self._edges,
             self._standard,
-            self._arrows,
+            *([self._land] if self._land is not None else []),
+            self.arrows,
             self._track_halo,
             self._tracks,
             self._starts,
@@ -446,6 +689,35 @@ class CoverageRenderer:
             for artist in self._dynamic:
                 artist.set_animated(True)
 
+    def _field_arrows(self, env: FlowCoverageEnv, land: NDArray[np.bool_] | None) -> Quiver:
+        """The quiver of a spatial current: :func:`arrow_lattice`'s points off land, colour and length by speed."""
+        from matplotlib.colors import Normalize
+
+        grid = env.grid
+        points, spacing = arrow_lattice(grid.region)
+        if land is not None:
+            at_sea = ~_land_at(land, grid, points)
+            points = points[at_sea] if at_sea.any() else points  # no arrows on land (w = 0 there)
+        self.arrow_points = points
+        peak = float(env.config.current.max_speed(env.config.episode_duration))
+        peak = peak if np.isfinite(peak) and peak > 0.0 else 1.0  # a bound the field keeps: one scale per episode
+        zeros = np.zeros(len(points))
+        return self.axes.quiver(
+            points[:, 0],
+            points[:, 1],
+            zeros,
+            zeros,
+            zeros,
+            cmap=speed_colormap(),
+            norm=Normalize(0.0, peak),
+            angles="xy",
+            scale_units="xy",
+            scale=peak / (_ARROW_REACH * spacing),
+            width=0.0035,
+            minlength=0.0,  # a still point draws nothing, not a dot
+            zorder=3,
+        )
+
     def _update(self) -> None:
         """Set every changing artist's data from the env."""
         env = self._env
@@ -453,7 +725,6 @@ class CoverageRenderer:
         eta, _ = env.vessel_states
         positions = eta[:, :2]
         stats = env.partition_statistics()
-        w = env.current(np.zeros((1, 2)))[0]
         labels = stats.labels
         shape = (grid.cells_y, grid.cells_x)
         self.fine_labels = self._upsampler.labels(labels.reshape(shape))
@@ -467,10 +738,20 @@ class CoverageRenderer:
         )
         self._edges.set_data(*_broken(label_edges(grid, labels)))
         self._standard.set_data(*_broken(voronoi_ridges(grid.region, positions)))
-        speed = float(np.hypot(*w))
-        self._arrows.set_visible(speed > 0.0)
-        if speed > 0.0:
-            self._arrows.set_UVC(w[0] / speed, w[1] / speed)
+        if self._spatial:
+            w = env.current(self.arrow_points)
+            speeds = np.hypot(w[:, 0], w[:, 1])
+            self.arrows.set_UVC(w[:, 0], w[:, 1], speeds)  # non-finite samples (beyond gridded data) are masked
+            finite = speeds[np.isfinite(speeds)]
+            speed = float(finite.max()) if finite.size else 0.0
+            current_text = f"max |w| = {speed:.2f} m/s"
+        else:
+            w = env.current(np.zeros((1, 2)))[0]
+            speed = float(np.hypot(*w))
+            self.arrows.set_visible(speed > 0.0)
+            if speed > 0.0:
+                self.arrows.set_UVC(w[0] / speed, w[1] / speed)
+            current_text = f"|w| = {speed:.2f} m/s"
         tracks = env.recent_tracks(self._track_length - 1)
         shown = len(tracks) > 1
         for artist in (self._track_halo, self._tracks, self._starts):
@@ -485,8 +766,7 @@ class CoverageRenderer:
         self._vessels.set_verts(np.einsum("vk,nkl->nvl", self._vessel_shape, rotation) + positions[:, None, :])
         self._centroids.set_data(stats.centroids[:, 0], stats.centroids[:, 1])
         self._title.set_text(
-            f"t = {env.time:.1f} s   H/H_ref = {float(stats.total_cost) / env.cost_reference:.4f}   "
-            f"|w| = {speed:.2f} m/s"
+            f"t = {env.time:.1f} s   H/H_ref = {float(stats.total_cost) / env.cost_reference:.4f}   {current_text}"
         )
 
     def draw(self) -> NDArray[np.uint8]:
