@@ -19,19 +19,30 @@ The method is a shortest path on the grid graph:
   along it, s = w·d̂ + √(U² − (w × d̂)²) (infinite time where U² < (w × d̂)² or s ≤ 0), with w taken at the edge's
   midpoint (bilinear in the node samples: exact for a linear field). In a steady current that is ℓ/s, the
   midpoint rule for ∫ dℓ/s along the edge (O(ℓ³·|∇²(1/s)|) per edge) and the closed form
-  :func:`flowcov_env.partition.metric.travel_time` of the edge. In a time-varying one the crossing time τ solves
-  ∫ s(w(t)) dt = ℓ over [t_dep, t_dep + τ], by the midpoint rule in ``CROSSING_STEPS`` = 4 steps of the
+  :func:`flowcov_env.partition.metric.travel_time` of the edge. In a time-varying one the crossing leaving at
+  t solves ∫ s(w(t')) dt' = ℓ over [t, t + τ], by the midpoint rule in ``CROSSING_STEPS`` = 4 steps of the
   departure's ℓ/(4s): a real trajectory, so the graph does not beat the true optimum by more than the rules'
-  error. (w held at the departure time instead, ℓ/s(t_dep), is first order in the crossing time and the search
+  error. (w held at the departure time instead, ℓ/s(t), is first order in the crossing time and the search
   exploits it, edges that set off in a favourable current keeping it: 12 % too fast in a 0.3 m/s rotary tide of
   period 600 s at 64², where an edge takes up to 1/6 of a period; the integral is within 1 % of the exact
-  straight-line time, tested.)
+  straight-line time, tested.) The edge's time c_e(t) is that crossing at the lattice departures t_k = kΔt
+  (``time_step``), linear in t between them: an O(Δt²·|∂ₜₜc_e|) error, the same order as the current's own
+  samples (below), and what lets the crossings be tabled.
 * **Time.** Dijkstra with departure-time edge costs is exact on the graph when the edges are FIFO (leaving later
-  never arrives earlier, true unless the current changes by a sizeable fraction of U within one crossing). A
-  time-varying current is sampled on the grid nodes at t₀ + kΔt (``time_step``) and interpolated linearly in
-  time, an O(Δt²·|∂ₜₜw|) error in w that vanishes as Δt → 0 (tested). The samples cover the horizon the
-  arrivals need: a run whose crossings go past the last sample is repeated with twice the horizon (up to
-  ``max_doublings`` times; beyond that the last sample is held). A steady current is sampled once.
+  never arrives earlier: |c_e(t_k+1) − c_e(t_k)| < Δt, true unless the current changes by a sizeable fraction of
+  U within one crossing). A time-varying current is sampled on the grid nodes at the lattice times kΔt and
+  interpolated linearly in time, an O(Δt²·|∂ₜₜw|) error in w that vanishes as Δt → 0 (tested). The samples
+  cover the horizon the arrivals need: a run whose crossings go past the last sample is repeated with twice the
+  horizon (up to ``max_doublings`` times; beyond that the last sample is held). A steady current is sampled
+  once.
+* **Reuse.** An env asks for the same graph and current at every step, so the graph (stencil, blocked edges)
+  and, for a :class:`~flowcov_env.currents.CurrentField` without a state, the lattice samples and the table of
+  every edge's crossing time at each lattice departure (C × E per departure; one in a steady current) are kept
+  between calls, a few of each (``CACHE_ENTRIES``), under ``TABLE_BUDGET_ENTRIES``. The tables are built on the
+  second call (or the first when it has as many passes as departures to table), over the cores; the search then
+  reads them instead of timing the edges, 4–5× faster at 64². Samples and table rows are functions of the
+  lattice index alone and each entry is the arithmetic the search would do, so a result is bit for bit the same
+  whatever the cache held (tested). A current with a state is sampled per copy and timed as the search goes.
 * **Land.** An edge (and a source's straight start, below) is open only if its segment touches no land cell, the
   cells taken as closed squares around the nodes: so a diagonal never slips between two land cells that meet at
   a corner, and a coastline is kept at least half a cell off (an obstacle grows by up to about h/2).
@@ -86,8 +97,8 @@ CROSSING_STEPS = 4
 #: Most steps of a crossing (a current that slows the vessel 64-fold along an edge makes it impassable).
 MAX_CROSSING_STEPS = 256
 
-#: Most entries of the table of edge crossing times a steady current shared by every copy gets (8 bytes each).
-TABLE_BUDGET_ENTRIES = 1 << 22
+#: Most entries of the edge crossing tables one kept current gets (8 bytes each: 64 MiB; past it, no tables).
+TABLE_BUDGET_ENTRIES = 1 << 23
 
 #: Bytes of current samples held at once by :func:`reach_partition` (copies are processed in chunks under it).
 SAMPLE_BUDGET_BYTES = 1 << 28
