@@ -8,16 +8,26 @@ a cylinder of radius a centred on the coastline, u − iv = −iU(t)(1 + a²/z²
 complex position from the headland's centre, which doubles the stream at the headland's tip (a tidal race).
 Then it loads the file and prints the region, the land fraction and the peak speed.
 
+With ``--episode`` it also runs an episode on the file: the ``dataset`` preset (8 × 10 m ASVs, the travel-time
+partition at U = 3 m/s, land from the data) built by ``parallel_env(scenario="dataset", current={"kind":
+"gridded", "path": ...})`` on a coarser grid and a shorter episode than the preset's (``--grid-cells``,
+``--max-cycles``), driven by a baseline (``--policy``: the paper's controller ``adaptive`` by default, or
+``drift``, ...), and prints H/H_CVT at the end (H_CVT: the best centroidal configuration of the true density
+at the final time, by Lloyd's iteration from a few random starts and the fleet's final positions).
+
 Run from the repository root (needs the ``ocean`` extra, ``pip install -e ".[ocean]"``)::
 
     python -m examples.ocean_dataset coast.nc
+    python -m examples.ocean_dataset coast.nc --episode    # about half a minute
 """
 
 from __future__ import annotations
 
 import argparse
 import math
+import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -110,10 +120,76 @@ def build_current(path: str | Path) -> GriddedCurrent:
     return GriddedCurrent.from_path(path, region=REGION)
 
 
+def run_episode(
+    path: str | Path, policy: str = "adaptive", seed: int = 0, grid_cells: int = 32, max_cycles: int = 600
+) -> dict[str, Any]:
+    """One seeded episode of the ``dataset`` preset on the file at ``path`` with the baseline ``policy``.
+
+    Returns the final time (s), H at the start and the end, H_CVT at the end, their ratio, the land
+    fraction of the grid, the number of coast contacts and the wall time (s).
+    """
+    from baselines.episodes import POLICY_FACTORIES
+    from baselines.lloyd import best_cvt
+    from flowcov_env import parallel_env
+
+    started = time.perf_counter()
+    env = parallel_env(
+        scenario="dataset",
+        current={"kind": "gridded", "path": str(path), "region": REGION},
+        grid_cells=grid_cells,
+        max_cycles=max_cycles,
+    )
+    controller = POLICY_FACTORIES[policy](env)
+    observations, infos = env.reset(seed=seed)
+    controller.reset(seed)
+    first_cost = infos[env.possible_agents[0]]["coverage_cost"]
+    contacts = 0
+    while env.agents:
+        observations, _, _, _, infos = env.step(controller.act(observations))
+        contacts += sum(bool(info["on_land"]) for info in infos.values())
+    final = infos[env.possible_agents[0]]
+    config = env.config
+    positions = env.vessel_states[0][:, :2]
+    reference = best_cvt(  # the static optimum at the final time, the fleet's end among the starts
+        env.density_grid,
+        env.grid,
+        config.n_vessels,
+        config.metric,
+        config.current,
+        np.zeros((0,)),
+        env.time,
+        restarts=4,
+        iterations=40,
+        seed=seed,
+        initial=positions[None],
+        speed_bound=config.current.max_speed(2.0 * config.episode_duration),
+    )
+    return {
+        "time": env.time,
+        "first_cost": first_cost,
+        "cost": final["coverage_cost"],
+        "cvt_cost": reference.cost,
+        "ratio": final["coverage_cost"] / reference.cost,
+        "land_fraction": float(env.simulation.model.land.mean()),
+        "contacts": contacts,
+        "wall_time": time.perf_counter() - started,
+    }
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("path", type=Path, help="where to write the NetCDF file")
+    parser.add_argument("--episode", action="store_true", help="also run an episode of the dataset preset on it")
+    parser.add_argument("--policy", default="adaptive", help="the baseline to run (baselines.episodes)")
+    parser.add_argument("--seed", type=int, default=0, help="the episode's seed")
+    parser.add_argument("--grid-cells", type=int, default=32, help="grid points per side (the preset's: 64)")
+    parser.add_argument("--max-cycles", type=int, default=600, help="decisions of 1 s (the preset's: 3600)")
     arguments = parser.parse_args(argv)
+    if arguments.episode:
+        from baselines.episodes import POLICY_FACTORIES
+
+        if arguments.policy not in POLICY_FACTORIES:
+            parser.error(f"unknown --policy {arguments.policy!r}; known: {sorted(POLICY_FACTORIES)}")
     path = write_dataset(arguments.path)
     current = build_current(path)
     x_min, x_max, y_min, y_max = current.region
@@ -131,6 +207,14 @@ def main(argv: list[str] | None = None) -> None:
     )
     print(f"land fraction: {current.land_fraction():.3f}")
     print(f"max speed over 24 h: {current.max_speed(HOURS * 3600.0):.3f} m/s")
+    if arguments.episode:
+        result = run_episode(path, arguments.policy, arguments.seed, arguments.grid_cells, arguments.max_cycles)
+        print(
+            f"episode ({arguments.policy}, seed {arguments.seed}, {arguments.grid_cells}² grid, land "
+            f"{result['land_fraction']:.3f} of it): {result['time']:.0f} s, H {result['first_cost']:.4g} → "
+            f"{result['cost']:.4g}, {result['contacts']} coast contacts, {result['wall_time']:.1f} s of wall time"
+        )
+        print(f"final H/H_CVT = {result['ratio']:.3f} (H_CVT = {result['cvt_cost']:.4g})")
 
 
 if __name__ == "__main__":

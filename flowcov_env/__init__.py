@@ -3,8 +3,9 @@
 Importing the package registers the environment in PettingZoo's registry:
 ``pettingzoo.make("parallel", "flowcov/FlowCoverage-v0", scenario="still_water")``, and one id per preset
 (``flowcov/Default-v0``, ``flowcov/StillWater-v0``, ``flowcov/Zuo2016-v0``, ``flowcov/GaussMarkov-v0``,
-``flowcov/StrongCurrent-v0``, ``flowcov/DoubleGyre-v0``, ``flowcov/Vortex-v0``, ``flowcov/Coastal-v0``),
-in both the ``"parallel"`` and the ``"aec"`` registries.
+``flowcov/StrongCurrent-v0``, ``flowcov/DoubleGyre-v0``, ``flowcov/Vortex-v0``, ``flowcov/Coastal-v0``, and
+``flowcov/Dataset-v0``, which needs its data: ``current={"kind": "gridded", "path": "coast.nc"}``), in both the
+``"parallel"`` and the ``"aec"`` registries.
 """
 
 from __future__ import annotations
@@ -40,6 +41,7 @@ ENV_IDS = {
     "flowcov/DoubleGyre-v0": "double_gyre",
     "flowcov/Vortex-v0": "vortex",
     "flowcov/Coastal-v0": "coastal",
+    "flowcov/Dataset-v0": "dataset",
 }
 
 

@@ -118,7 +118,8 @@ and so does an episode that cannot start finite (`reset()`).
 ``parallel_env(scenario="default", render_mode=None, max_cycles=None, **overrides)``
 
 * `scenario`: a preset of `flowcov_env.SCENARIOS` (`default`, `still_water`, `strong_current`, `gauss_markov`,
-  `zuo2016`) or a `ScenarioConfig`.
+  `zuo2016`, ...), `"dataset"` with its data (`current={"kind": "gridded", "path": ...}`, docs/data.md), or a
+  `ScenarioConfig`.
 * `render_mode`: `None`, `"rgb_array"` (uint8 H×W×3) or `"human"` (a matplotlib window).
 * `max_cycles`: control periods per episode (overrides the preset's).
 * `**overrides`: any `ScenarioConfig` field, nested sections by dict (`vessel={"thrust_max": 2.0}`,

@@ -59,23 +59,29 @@ one row per point after locating it in O(1) without a search (arithmetic on an e
 table of buckets no wider than the narrowest interval on an uneven one). In numpy, 8 points take about
 25 µs and a 64 × 64 grid about 0.3 ms (one core); the table takes 192 bytes per cell and time interval.
 
+**In a scenario.** ``make_scenario("dataset", current={"kind": "gridded", "path": "coast.nc", ...})`` reads
+the file through a :class:`GriddedSource` (the keyword arguments of :meth:`GriddedCurrent.from_path`, checked
+like every override); the scenario's region defaults to the current's (:mod:`flowcov_env.scenarios`).
+
 Every refusal of the data is a :class:`GriddedDataError` (a ``ValueError``) whose ``variable`` and
 ``coordinate`` attributes name what the message names.
 """
 
 from __future__ import annotations
 
+import datetime
 import math
+import numbers
 import os
 from collections.abc import Hashable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 from numpy.typing import NDArray
 
 from flowcov_env.currents import SpatialCurrentField
-from flowcov_env.validation import FieldValueError
+from flowcov_env.validation import FieldTypeError, FieldValueError, check_values, require
 
 if TYPE_CHECKING:  # xarray is the optional ``ocean`` extra
     import xarray
@@ -84,7 +90,7 @@ FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
 IntArray = NDArray[np.intp]
 
-__all__ = ["EARTH_RADIUS", "GriddedCurrent", "GriddedDataError", "project_lonlat"]
+__all__ = ["EARTH_RADIUS", "GriddedCurrent", "GriddedDataError", "GriddedSource", "project_lonlat"]
 
 #: Mean Earth radius of the equirectangular projection, m.
 EARTH_RADIUS = 6_371_000.0
@@ -374,6 +380,13 @@ class GriddedCurrent(SpatialCurrentField):
         return float(self.x[0]), float(self.x[-1]), float(self.y[0]), float(self.y[-1])
 
     @property
+    def is_steady(self) -> bool:
+        """Whether the current has one sample in time (it never changes): the travel-time partition samples
+        it once.
+        """
+        return self.times.size == 1
+
+    @property
     def end_time(self) -> float:
         """The last sample's time, s after the start (inf for a steady current: it holds forever)."""
         return math.inf if self.times.size == 1 else float(self.times[-1])
@@ -539,6 +552,95 @@ class GriddedCurrent(SpatialCurrentField):
         if duration is not None:
             current.check_episode(float(duration))
         return current
+
+
+#: What ``start`` may be: a date (ISO string, ``numpy.datetime64``, ``datetime``) or seconds after the first time.
+StartTime = str | float | np.datetime64 | datetime.datetime | None
+
+
+@dataclass(frozen=True)
+class GriddedSource:
+    """What a :class:`GriddedCurrent` is read from: a file and the options of :meth:`GriddedCurrent.from_path`.
+
+    A scenario override ``current={"kind": "gridded", "path": ..., **options}`` is one of these (its keys are
+    the fields below, checked by type, unknown ones refused), read by :meth:`load`. The episode's length is
+    not a field: the scenario checks its own (``max_cycles × control_period``) against the time axis.
+
+    Attributes:
+        path: the NetCDF file (a ``str`` or ``os.PathLike``, kept as a ``str``).
+        region: (x_min, x_max, y_min, y_max) m in the projected frame to read, or None: the data's whole extent.
+        region_lonlat: (lon_min, lon_max, lat_min, lat_max) degrees instead of ``region``.
+        origin: (λ₀, φ₀) degrees of x = y = 0 (lon/lat data); None: the region's centre, else the data's.
+        start: the dataset time at t = 0: a date (``"2024-06-01T06:00"``) or seconds after the first time;
+            None: the first time.
+        depth: the depth level to read (nearest), m; None: the surface (least ``|depth|``).
+        variables: (eastward, northward) velocity variable names; None: recognised (module docstring).
+        mask: the land-mask variable's name, ``False`` to ignore any, None to recognise one.
+        velocity_units: the velocity units, for variables whose ``units`` attribute is missing or wrong.
+        engine: xarray's NetCDF engine (``"netcdf4"``, ``"h5netcdf"``), None: xarray's choice.
+    """
+
+    path: str
+    region: tuple[float, float, float, float] | None = None
+    region_lonlat: tuple[float, float, float, float] | None = None
+    origin: tuple[float, float] | None = None
+    start: StartTime = None
+    depth: float | None = None
+    variables: tuple[str, str] | None = None
+    mask: str | Literal[False] | None = None
+    velocity_units: str | None = None
+    engine: str | None = None
+
+    def __post_init__(self) -> None:
+        if isinstance(self.path, os.PathLike):
+            object.__setattr__(self, "path", os.fspath(self.path))
+        # every field by its annotation, but start and mask: unions of several types, checked below
+        simple = {f.name: getattr(self, f.name) for f in fields(self) if f.name not in ("start", "mask")}
+        for name, value in check_values(type(self), simple).items():
+            object.__setattr__(self, name, value)
+        require(self, bool(self.path), "path", "a file name (not empty)")
+        start = self.start
+        if isinstance(start, (bool, np.bool_)) or not (
+            start is None or isinstance(start, (str, numbers.Real, np.datetime64, datetime.datetime))
+        ):
+            raise FieldTypeError(
+                f"GriddedSource.start must be None, a date (an ISO string, numpy.datetime64, datetime) or seconds "
+                f"after the first time, got {start!r}",
+                "start",
+            )
+        if isinstance(start, numbers.Real):
+            require(self, math.isfinite(float(start)) and float(start) >= 0, "start", "≥ 0 s (a finite number)")
+            object.__setattr__(self, "start", float(start))
+        if not (self.mask is None or self.mask is False or isinstance(self.mask, str)):
+            raise FieldTypeError(
+                f"GriddedSource.mask must be None, False or a variable name, got {self.mask!r}", "mask"
+            )
+        if self.region is not None and self.region_lonlat is not None:
+            raise FieldValueError(
+                "GriddedSource.region_lonlat: give region (m) or region_lonlat (degrees), not both", "region_lonlat"
+            )
+
+    def load(self) -> GriddedCurrent:
+        """The current read from :attr:`path` (:meth:`GriddedCurrent.from_path`).
+
+        Raises:
+            FileNotFoundError: no file at :attr:`path`.
+            GriddedDataError: data that cannot be used (the module docstring).
+        """
+        if not os.path.isfile(self.path):
+            raise FileNotFoundError(f"GriddedSource.path: no file {self.path!r} (a NetCDF file of the current)")
+        return GriddedCurrent.from_path(
+            self.path,
+            self.region,
+            engine=self.engine,
+            region_lonlat=self.region_lonlat,
+            origin=self.origin,
+            start=self.start,
+            depth=self.depth,
+            variables=self.variables,
+            mask=self.mask,
+            velocity_units=self.velocity_units,
+        )
 
 
 def _xarray() -> Any:
@@ -1209,6 +1311,4 @@ def _date_label(first: Any, dates: bool) -> Any:
         return lambda seconds: str(
             np.datetime_as_string(first + np.timedelta64(int(round(seconds * 1e3)), "ms"), unit="s")
         )
-    import datetime
-
     return lambda seconds: str(first + datetime.timedelta(seconds=float(seconds)))

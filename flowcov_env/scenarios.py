@@ -4,6 +4,15 @@
 (``vessel``, ``current``, ``density``, ``metric``) is overridden by a dict of its fields, e.g.
 ``make_scenario("default", n_vessels=4, vessel={"thrust_max": 2.0})``, or replaced by an instance.
 
+A current is replaced by another kind with ``current={"kind": ..., **fields}`` (:data:`CURRENT_KINDS`), or read
+from data with ``current={"kind": "gridded", "path": "coast.nc", **options}`` (:data:`CURRENT_SOURCES`: the
+options are :class:`~flowcov_env.gridded.GriddedSource`'s, the keyword arguments of
+:meth:`GriddedCurrent.from_path <flowcov_env.gridded.GriddedCurrent.from_path>`). When the current is replaced
+by gridded data (that mapping or a :class:`~flowcov_env.gridded.GriddedCurrent`) and no ``region`` is given, Q
+becomes the current's region (the data's extent, or the ``region``/``region_lonlat`` it was read for); a
+region that is given must lie within the data. The ``dataset`` preset (:data:`DATA_SCENARIOS`) has no current
+of its own: it needs that override, ``make_scenario("dataset", current={"kind": "gridded", "path": ...})``.
+
 Every value is checked where it is given, and the message names its path (``scenario 'default':
 density.weights[0] ...``): a wrong type raises ``TypeError`` (a string or bool for a number, 2.5 for an
 integer, which is also a ``ValueError`` as before, a non-dict non-instance for a section); NaN, inf,
@@ -21,6 +30,7 @@ import math
 import os
 import sys
 import warnings
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
@@ -41,11 +51,29 @@ from flowcov_env.currents import (
     ZeroCurrent,
 )
 from flowcov_env.density import DensityConfig
+from flowcov_env.gridded import GriddedCurrent, GriddedDataError, GriddedSource
 from flowcov_env.partition import MetricConfig
-from flowcov_env.validation import FieldError, FieldValueError, check_fields, check_values, require, require_positive
+from flowcov_env.validation import (
+    FieldError,
+    FieldTypeError,
+    FieldValueError,
+    check_fields,
+    check_values,
+    require,
+    require_positive,
+)
 from flowcov_env.vessel import ASV_10M, CYBERSHIP2, VesselParams
 
-__all__ = ["ScenarioConfig", "WaypointConfig", "SCENARIOS", "make_scenario", "CURRENT_KINDS", "ACTION_MODES"]
+__all__ = [
+    "ScenarioConfig",
+    "WaypointConfig",
+    "SCENARIOS",
+    "DATA_SCENARIOS",
+    "make_scenario",
+    "CURRENT_KINDS",
+    "CURRENT_SOURCES",
+    "ACTION_MODES",
+]
 
 #: How the reward is made from the cost (env docstring, Rewards).
 REWARD_MODES = ("team", "improvement", "local", "difference")
@@ -70,6 +98,10 @@ CURRENT_KINDS: dict[str, type[CurrentField]] = {
     "shear": ShearFlow,
     "tidal_stream": TidalStream,
 }
+
+#: Current kinds read from data rather than built from fields: kind → the options of the reading
+#: (``current={"kind": "gridded", "path": "coast.nc", "region_lonlat": (...)}``).
+CURRENT_SOURCES: dict[str, type[GriddedSource]] = {"gridded": GriddedSource}
 
 #: Margin around Q, as a fraction of its width and height, over which a spatial current must be finite (vessels
 #: stray outside Q, and the travel-time partition samples the current on the grid).
@@ -132,7 +164,8 @@ class ScenarioConfig:
     Attributes:
         name: preset name.
         n_vessels: number of vessels n (≥ 1).
-        region: Q = (x_min, x_max, y_min, y_max), m.
+        region: Q = (x_min, x_max, y_min, y_max), m; with a gridded current, within its data (by default its
+            region, when the current is replaced by gridded data: see the module docstring).
         grid_cells: grid points per side of Q used for every integral (≥ 8).
         vessel: vessel model and actuator limits (:class:`VesselParams`).
         parameter_spread: each coefficient of each vessel is scaled by U(1 − s, 1 + s) per episode, 0 ≤ s < 1.
@@ -168,7 +201,9 @@ class ScenarioConfig:
     (``current.is_uniform`` False: use kind ``"reach"``, or ``"euclidean"``, which ignores the flow). With metric
     kind ``"reach"``: U above the hull's top speed; a peak ≥ U only warns (the points no vessel reaches are left
     out of H). A spatial current must be finite on a grid over Q plus a margin. Whatever the metric, the
-    current's peak may not exceed ``CURRENT_SPEED_LIMIT`` (10) hull top speeds.
+    current's peak may not exceed ``CURRENT_SPEED_LIMIT`` (10) hull top speeds. A gridded current
+    (:class:`~flowcov_env.gridded.GriddedCurrent`): Q outside its data (naming ``region``), and an episode that
+    ends after its last sample (a :class:`~flowcov_env.gridded.GriddedDataError` naming ``current`` and ``time``).
     """
 
     name: str = "custom"
@@ -226,6 +261,8 @@ class ScenarioConfig:
             )
         require_positive(self, "speed_setpoint_max", "yaw_rate_setpoint_max", "tracking_gain")
         require(self, self.boundary_penalty >= 0, "boundary_penalty", "≥ 0")
+        if isinstance(self.current, GriddedCurrent):
+            self._check_gridded_data(self.current)
         require(
             self,
             set(self.observation_extras) <= set(OBSERVATION_EXTRAS),
@@ -273,6 +310,27 @@ class ScenarioConfig:
             x_min, x_max, y_min, y_max = self.region
             horizon = self.episode_duration + math.hypot(x_max - x_min, y_max - y_min) / self.metric.speed
         self._check_current_is_finite(horizon)
+
+    def _check_gridded_data(self, current: GriddedCurrent) -> None:
+        """Refuse a Q outside the data of the gridded ``current`` (its nodes) and an episode past its last sample."""
+        x0, x1, y0, y1 = current.extent
+        x_min, x_max, y_min, y_max = self.region
+        slack = 1e-9 * max(x1 - x0, y1 - y0)  # a rounding error of the projection
+        require(
+            self,
+            x0 - slack <= x_min and x_max <= x1 + slack and y0 - slack <= y_min and y_max <= y1 + slack,
+            "region",
+            f"within the current's data, x [{x0:.6g}, {x1:.6g}] m × y [{y0:.6g}, {y1:.6g}] m ({current.source}); "
+            f"without a region the scenario takes the current's, {current.region}",
+        )
+        try:
+            current.check_episode(self.episode_duration)
+        except GriddedDataError as error:
+            raise GriddedDataError(
+                f"{self._field_label}current: {error} (the episode is max_cycles × control_period)",
+                error.variable,
+                error.coordinate,
+            ) from None
 
     def _require_hull_speed(self) -> float:
         """The metric's speed U, refused above the hull's top speed through the water (nominal); m/s."""
@@ -391,6 +449,8 @@ class ScenarioConfig:
             if key not in known:
                 raise ValueError(f"unknown scenario key {key!r}{_suggest(key, known)}; known keys: {sorted(known)}")
             changes[key] = _override_section(self._field_label, key, getattr(self, key), value)
+        if isinstance(changes.get("current"), GriddedCurrent) and "region" not in changes:
+            changes["region"] = changes["current"].region  # Q defaults to the data's region
         return dataclasses.replace(self, **changes)
 
 
@@ -419,14 +479,16 @@ def _override_section(label: str, key: str, current_value: Any, value: Any) -> A
         return value  # ScenarioConfig checks its own fields
     value = dict(value)
     target = current_value
-    if key == "current" and "kind" in value:
-        kind = value.pop("kind")
+    # a gridded current is patched by reading it again: a mapping without a kind is gridded data
+    if key == "current" and ("kind" in value or isinstance(current_value, GriddedCurrent)):
+        kind = value.pop("kind", "gridded")
+        kinds = sorted([*CURRENT_KINDS, *CURRENT_SOURCES])
         if not isinstance(kind, str):
-            raise TypeError(f"{label}current.kind must be one of {sorted(CURRENT_KINDS)}, got {kind!r}")
+            raise TypeError(f"{label}current.kind must be one of {kinds}, got {kind!r}")
+        if kind in CURRENT_SOURCES:
+            return _read_current(label, kind, value)
         if kind not in CURRENT_KINDS:
-            raise ValueError(
-                f"{label}unknown current kind {kind!r}{_suggest(kind, CURRENT_KINDS)}; known: {sorted(CURRENT_KINDS)}"
-            )
+            raise ValueError(f"{label}unknown current kind {kind!r}{_suggest(kind, kinds)}; known: {kinds}")
         cls = CURRENT_KINDS[kind]
         target = current_value if type(current_value) is cls else cls()
     names = {f.name for f in dataclasses.fields(target)}
@@ -443,6 +505,40 @@ def _override_section(label: str, key: str, current_value: Any, value: Any) -> A
         if type(error) not in (TypeError, ValueError):
             raise
         raise type(error)(f"{label}{key}: {error}") from error
+
+
+def _read_current(label: str, kind: str, options: dict[str, Any]) -> GriddedCurrent:
+    """The current a data kind's ``options`` read (``current={"kind": "gridded", "path": ..., **options}``).
+
+    Unknown keys and a missing ``path`` are refused naming them, the options are checked by type
+    (:class:`~flowcov_env.gridded.GriddedSource`), and the reading's errors are prefixed with ``label``.
+    """
+    source_type = CURRENT_SOURCES[kind]
+    names = [f.name for f in dataclasses.fields(source_type)]
+    for name in options:
+        if name not in names:
+            raise ValueError(
+                f"{label}unknown key current.{name}{_suggest(name, names)}; known keys of current (kind {kind!r}): "
+                f"{sorted(names)}"
+            )
+    if "path" not in options:
+        raise FieldValueError(
+            f"{label}current.path is required: the file the {kind} current is read from, "
+            f"current={{'kind': {kind!r}, 'path': 'coast.nc', ...}} (there is no default file)",
+            "current.path",
+        )
+    try:
+        source = source_type(**options)
+    except FieldError as error:
+        raise error.within(label, "current") from None
+    try:
+        return source.load()
+    except FileNotFoundError:
+        raise FileNotFoundError(f"{label}current.path: no file {source.path!r} (the {kind} current's data)") from None
+    except GriddedDataError as error:
+        raise GriddedDataError(f"{label}current: {error}", error.variable, error.coordinate) from None
+    except TypeError as error:  # from_path's own argument checks
+        raise TypeError(f"{label}current: {error}") from error
 
 
 def _default() -> ScenarioConfig:
@@ -565,6 +661,69 @@ def _coastal() -> ScenarioConfig:
     )
 
 
+def _dataset(**overrides: Any) -> ScenarioConfig:
+    """Eight 10 m survey ASVs covering a km-scale coastal box of gridded current data, travel-time partition.
+
+    The current is read from a file by the override ``current={"kind": "gridded", "path": ..., **options}``
+    (the options of :class:`~flowcov_env.gridded.GriddedSource`: ``region`` m or ``region_lonlat`` degrees to
+    crop, ``origin``, ``start``, ``depth``, ``variables``, ``mask``, ``velocity_units``, ``engine``; a mapping
+    without ``kind`` is gridded data), or given as a :class:`~flowcov_env.gridded.GriddedCurrent`. There is no
+    default file: without it the preset is refused naming ``current.path``. Q is the current's region (the
+    data's extent, or the region it was read for) unless ``region`` is given, which must lie within the data;
+    land comes from the data (NaN or a mask): no density mass there, never entered by the partition, starts
+    at sea, vessels stopped at the coast.
+
+    The rest is fixed, the ``zuo2016`` fleet at km scale: 8 × ``ASV_10M`` (3.93 m/s at full thrust, RK4 at
+    1 s, decisions every 1 s), metric ``"reach"`` at U = 3 m/s with the current sampled every 600 s (a sixth
+    of the hourly spacing of ocean-model output; set ``metric.time_step`` for finer data), 3600 decisions
+    (1 h of tide: the data's time axis must cover it from ``start``), a 64² grid, velocity set-points up to
+    3.5 m/s and 0.2 rad/s tracked at 0.3/s, and waypoints of up to ±300 m per axis held 30 s, approached at
+    0.01/s up to 3 m/s and reached within 30 m. A current whose peak beats U only warns (the points upstream
+    of every vessel are left out of H).
+    """
+    label = "scenario 'dataset': "
+    current = overrides.get("current")
+    if current is None:
+        raise FieldValueError(
+            f"{label}current.path is required: the dataset preset reads its current from a file, "
+            "make_scenario('dataset', current={'kind': 'gridded', 'path': 'coast.nc'}) "
+            "(or current=GriddedCurrent(...)); there is no default file",
+            "current.path",
+        )
+    if isinstance(current, dict):
+        current = {"kind": "gridded", **current}  # the preset's current is gridded data
+        kind = current["kind"]
+        if not isinstance(kind, str) or kind not in CURRENT_SOURCES:
+            error = ValueError if isinstance(kind, str) else TypeError
+            raise error(f"{label}current.kind must be 'gridded' (the dataset preset reads its current), got {kind!r}")
+    elif not isinstance(current, GriddedCurrent):
+        raise FieldTypeError(
+            f"{label}current must be a GriddedCurrent or {{'kind': 'gridded', 'path': ...}}, got "
+            f"{type(current).__name__}",
+            "current",
+        )
+    template = ScenarioConfig(
+        name="dataset",
+        n_vessels=8,
+        region=(0.0, 10_000.0, 0.0, 10_000.0),  # replaced by the current's region, or the one given
+        grid_cells=64,
+        vessel=ASV_10M,
+        current=ZeroCurrent(),  # replaced by the data
+        density=DensityConfig(),
+        metric=MetricConfig(kind="reach", speed=3.0, time_step=600.0),
+        control_period=1.0,
+        physics_substeps=1,
+        max_cycles=3600,
+        waypoint=WaypointConfig(
+            hold=30.0, reach=300.0, speed_gain=0.01, speed_max=3.0, yaw_gain=0.5, arrival_radius=30.0
+        ),
+        speed_setpoint_max=3.5,
+        yaw_rate_setpoint_max=0.2,
+        tracking_gain=0.3,
+    )
+    return template.replace(**{**overrides, "current": current})
+
+
 #: Named presets. See README "Scenarios" for each one's units and the choices behind ``zuo2016``.
 SCENARIOS = {
     "default": _default,
@@ -578,8 +737,20 @@ SCENARIOS = {
 }
 
 
+#: Presets that need data given by an override (``make_scenario("dataset", current={"kind": "gridded", "path":
+#: ...})``): name → a function of the overrides. Not in :data:`SCENARIOS`, whose presets need nothing else.
+DATA_SCENARIOS: dict[str, Callable[..., ScenarioConfig]] = {
+    "dataset": _dataset,
+}
+
+
 def make_scenario(name: str = "default", **overrides: Any) -> ScenarioConfig:
-    """The preset ``name`` with keyword ``overrides`` (see the module docstring)."""
+    """The preset ``name`` (of :data:`SCENARIOS` or :data:`DATA_SCENARIOS`) with keyword ``overrides`` (see the
+    module docstring).
+    """
+    if name in DATA_SCENARIOS:
+        return DATA_SCENARIOS[name](**overrides)
     if name not in SCENARIOS:
-        raise ValueError(f"unknown scenario {name!r}{_suggest(name, SCENARIOS)}; known: {sorted(SCENARIOS)}")
+        known = sorted([*SCENARIOS, *DATA_SCENARIOS])
+        raise ValueError(f"unknown scenario {name!r}{_suggest(name, known)}; known: {known}")
     return SCENARIOS[name]().replace(**overrides)
