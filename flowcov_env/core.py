@@ -35,7 +35,7 @@ from numpy.typing import NDArray
 
 from flowcov_env._numba import HAVE_NUMBA
 from flowcov_env.caching import TimeCache
-from flowcov_env.currents import ConstantCurrent, CurrentField, DoubleGyre, Island, LambOseenVortex, ShearFlow
+from flowcov_env.currents import CurrentField
 from flowcov_env.density import mixture_density, mixture_density_kernel, mixture_density_parallel
 from flowcov_env.observation import (
     ObservationLayout,
@@ -529,15 +529,9 @@ def _reach(
     )
 
 
-def _is_steady(current: CurrentField) -> bool | None:
-    """Whether ``current`` does not change in time (sampled once by the travel-time partition); None: let it say."""
-    if isinstance(current, Island):
-        return _is_steady(current.flow)
-    if isinstance(current, (ConstantCurrent, LambOseenVortex, ShearFlow)):
-        return True
-    if isinstance(current, DoubleGyre) and current.epsilon == 0.0:
-        return True
-    return None
+def _is_steady(current: CurrentField) -> bool:
+    """Whether the travel-time partition samples ``current`` once (:attr:`CurrentField.is_steady`)."""
+    return current.is_steady
 
 
 def _require_reachable(stats: CellStatistics, t: FloatArray, metric: MetricConfig | None = None) -> CellStatistics:

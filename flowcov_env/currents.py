@@ -86,6 +86,13 @@ class CurrentField(ABC):
     #: Width k of the current's state array (0: deterministic, a function of the time alone).
     state_size: int = 0
 
+    @property
+    def is_steady(self) -> bool:
+        """Whether the travel-time partition samples the current once: it never changes, or the metric holds it at
+        its present value over a trip (``mean_is_present``).
+        """
+        return self.mean_is_present
+
     def initial_state(self, rng: np.random.Generator, batch_shape: tuple[int, ...] = ()) -> FloatArray:
         """State at t = 0 for ``batch_shape`` copies (deterministic currents carry no state)."""
         return np.zeros(batch_shape + (0,))
@@ -583,6 +590,11 @@ class DoubleGyre(SpatialCurrentField):
         )
         return np.broadcast_to(psi, shape).copy()
 
+    @property
+    def is_steady(self) -> bool:
+        """Steady when the walls do not swing (ε = 0)."""
+        return self.epsilon == 0.0
+
     def kernel_spec(self) -> tuple[int, FloatArray]:
         x_min, _, y_min, _ = self.region
         parameters = [self.amplitude, self.epsilon, self.omega, x_min, self.half_width, y_min, self.height]
@@ -693,6 +705,11 @@ class LambOseenVortex(SpatialCurrentField):
         s = (r / self.core_radius) ** 2 + _TINY
         return self.circulation / (2.0 * math.pi * self.core_radius**2) * (-np.expm1(-s) / s) * r
 
+    @property
+    def is_steady(self) -> bool:
+        """A steady vortex."""
+        return True
+
     def kernel_spec(self) -> tuple[int, FloatArray]:
         return FIELD_LAMB_OSEEN, np.array([*self.centre, self.circulation, self.core_radius, *self.background])
 
@@ -760,6 +777,11 @@ class ShearFlow(SpatialCurrentField):
         """U·p((y − y_c)/half_width), the profile's speed along x at ``y`` (m), m/s (without the background)."""
         formula = jet_velocity if self.profile == "jet" else shear_layer_velocity
         return formula(np.asarray(y, dtype=np.float64), self.speed, self.centre_y, self.half_width, 0.0, 0.0)[0]
+
+    @property
+    def is_steady(self) -> bool:
+        """A steady profile."""
+        return True
 
     def kernel_spec(self) -> tuple[int, FloatArray]:
         code = FIELD_JET if self.profile == "jet" else FIELD_SHEAR_LAYER
@@ -846,6 +868,11 @@ class TidalStream(SpatialCurrentField):
         w = self.velocity(state, points, t)
         return w[..., 0] * math.cos(self.direction) + w[..., 1] * math.sin(self.direction)
 
+    @property
+    def is_steady(self) -> bool:
+        """A tide never is."""
+        return False
+
     def kernel_spec(self) -> tuple[int, FloatArray]:
         return FIELD_TIDAL_STREAM, np.array(self._parameters())
 
@@ -904,6 +931,11 @@ class Island(SpatialCurrentField):
 
     def require_resolved_by(self, physics_step: float) -> None:
         self.flow.require_resolved_by(physics_step)
+
+    @property
+    def is_steady(self) -> bool:
+        """The sea flow's."""
+        return self.flow.is_steady
 
     def kernel_spec(self) -> tuple[int, FloatArray] | None:
         """(FIELD_ISLAND, [c_x, c_y, R, the sea flow's code, its parameters]) when the sea flow has a formula."""

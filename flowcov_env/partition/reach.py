@@ -319,6 +319,8 @@ def reach_partition(
             flows.dt,
             flows.hold,
             flows.tables,
+            flows.width,
+            flows.longest,
             t_arr[copies],
             float(speed),
             graph.arguments(),
@@ -528,14 +530,41 @@ def _bilinear(samples, k, gx, gy, nx, ny):
 
 
 @njit(inline="always")
-def _current(samples, k, a, gx, gy, nx, ny):
-    """The current at (gx, gy) between samples k and k + 1 (fraction ``a`` of the way)."""
+def _current(samples, k, a, gx, gy, nx, ny, on_nodes):
+    """The current at (gx, gy) between samples k and k + 1 (fraction ``a`` of the way): bilinear, or read at
+    node (gx, gy) itself when ``on_nodes`` (the samples of :func:`_half_nodes`, whose nodes are the edges'
+    midpoints: the same values, without the interpolation's arithmetic).
+    """
+    if on_nodes:
+        c = int(gy) * nx + int(gx)
+        wx, wy = samples[k, c, 0], samples[k, c, 1]
+        if a > 0.0:
+            wx += a * (samples[k + 1, c, 0] - wx)
+            wy += a * (samples[k + 1, c, 1] - wy)
+        return wx, wy
     wx, wy = _bilinear(samples, k, gx, gy, nx, ny)
     if a > 0.0:
         vx, vy = _bilinear(samples, k + 1, gx, gy, nx, ny)
         wx += a * (vx - wx)
         wy += a * (vy - wy)
     return wx, wy
+
+
+@njit
+def _half_nodes(samples, nx, ny):
+    """The samples (K, C, 2) bilinear at every half-cell point, (K, (2nx − 1)(2ny − 1), 2): node (a, b) of the
+    result is (a/2, b/2) in cell units, so an edge from (i, j) along (o_x, o_y) has its midpoint at node
+    (2i + o_x, 2j + o_y), its current read there (:func:`_current` ``on_nodes``) bit for bit as interpolated.
+    """
+    wide, high = 2 * nx - 1, 2 * ny - 1
+    half = np.empty((samples.shape[0], wide * high, 2))
+    for k in range(samples.shape[0]):
+        for b in range(high):
+            for a in range(wide):
+                wx, wy = _bilinear(samples, k, a * 0.5, b * 0.5, nx, ny)
+                half[k, b * wide + a, 0] = wx
+                half[k, b * wide + a, 1] = wy
+    return half
 
 
 @njit(inline="always")
@@ -569,9 +598,10 @@ def _ground_speed(wx, wy, ux, uy, u2):
 
 
 @njit(inline="always")
-def _crossing(samples, first, origin, dt, hold, departure, mx, my, nx, ny, ux, uy, u2, length):
+def _crossing(samples, first, origin, dt, hold, departure, mx, my, nx, ny, ux, uy, u2, length, on_nodes=False):
     """Time to cross a straight segment of ``length`` m along d̂ = (ux, uy) holding the track, w at its midpoint
-    (mx, my) (cell units), leaving at ``departure``: ℓ/s in a steady current (the closed form
+    (mx, my) (cell units; or node (mx, my) of ``samples`` when ``on_nodes``, :func:`_current`), leaving at
+    ``departure``: ℓ/s in a steady current (the closed form
     :func:`~flowcov_env.partition.metric.travel_time` of the segment), else ∫ s dt = ℓ by the midpoint rule over
     CROSSING_STEPS steps of the departure's ℓ/(4s). +inf where the track cannot be held (s ≤ 0), −1 past the
     last sample (``hold`` False).
@@ -582,7 +612,7 @@ def _crossing(samples, first, origin, dt, hold, departure, mx, my, nx, ny, ux, u
         if not hold:
             return -1.0
         k, a = n_samples - 1, 0.0
-    wx, wy = _current(samples, k, a, mx, my, nx, ny)
+    wx, wy = _current(samples, k, a, mx, my, nx, ny, on_nodes)
     ground = _ground_speed(wx, wy, ux, uy, u2)
     if ground <= 0.0:
         return np.inf
@@ -597,7 +627,7 @@ def _crossing(samples, first, origin, dt, hold, departure, mx, my, nx, ny, ux, u
             if not hold:
                 return -1.0
             k, a = n_samples - 1, 0.0
-        wx, wy = _current(samples, k, a, mx, my, nx, ny)
+        wx, wy = _current(samples, k, a, mx, my, nx, ny, on_nodes)
         ground = _ground_speed(wx, wy, ux, uy, u2)
         if ground <= 0.0:
             return np.inf
@@ -683,31 +713,90 @@ def _sift_down(heap, where, key, i, size):
 
 
 @njit(inline="always")
-def _relax(v, tau_v, source, times, owner, heap, where, size):
-    """Lower node v's time to ``tau_v`` (owner ``source``) if that is earlier; the heap's new size."""
-    if tau_v < times[v]:
-        times[v] = tau_v
-        owner[v] = source
-        if where[v] == -1:
-            heap[size] = v
-            size += 1
-            _sift_up(heap, where, times, size - 1)
+def _link(v, slot, head, later, earlier):
+    first = head[slot]
+    later[v] = first
+    earlier[v] = -1
+    if first >= 0:
+        earlier[first] = v
+    head[slot] = v
+
+
+@njit(inline="always")
+def _unlink(v, slot, head, later, earlier):
+    before, after = earlier[v], later[v]
+    if before >= 0:
+        later[before] = after
+    else:
+        head[slot] = after
+    if after >= 0:
+        earlier[after] = before
+
+
+@njit(inline="always")
+def _enqueue(v, times, width, head, later, earlier, heap, where, size):
+    """Queue node v at its time ``times[v]`` (just lowered), or move it there; the queue's new size.
+
+    ``width`` > 0: a bucket queue (Dial's), node v in bucket ⌊T_v/width⌋ modulo len(head) (``where``: its slot),
+    each bucket a doubly linked list (``later``, ``earlier``); else the indexed binary heap (``where``: its slot).
+    ``where`` is −1 for a node never queued and −2 once settled.
+    """
+    if width > 0.0:
+        slot = int(times[v] / width) % head.size
+        old = where[v]
+        if old == slot:
+            return size
+        if old >= 0:
+            _unlink(v, old, head, later, earlier)
         else:
-            _sift_up(heap, where, times, where[v])
+            size += 1
+        _link(v, slot, head, later, earlier)
+        where[v] = slot
+        return size
+    if where[v] == -1:
+        heap[size] = v
+        size += 1
+        _sift_up(heap, where, times, size - 1)
+    else:
+        _sift_up(heap, where, times, where[v])
     return size
 
 
+@njit(inline="always")
+def _dequeue(times, width, head, later, earlier, heap, where, size, cursor):
+    """(u, size, cursor): settle the earliest node u (buckets: any node of the first non-empty bucket at or after
+    ``cursor``; every node there is final, as no edge is shorter than ``width``).
+    """
+    if width > 0.0:
+        while head[cursor % head.size] < 0:
+            cursor += 1
+        slot = cursor % head.size
+        u = head[slot]
+        _unlink(u, slot, head, later, earlier)
+    else:
+        u = heap[0]
+        if size > 1:
+            heap[0] = heap[size - 1]
+            where[heap[0]] = 0
+            _sift_down(heap, where, times, 0, size - 1)
+    where[u] = -2
+    return u, size - 1, cursor
+
+
 @njit
-def _dijkstra(samples, first, origin, dt, hold, tables, t0, speed, graph, sources, source_ids, times, owner, heap,
-              where):  # fmt: skip
+def _dijkstra(samples, first, origin, dt, hold, tables, width, longest, t0, speed, graph, sources, source_ids, times,
+              owner, heap, where, later, earlier):  # fmt: skip
     """Least travel times (s after t0) from ``sources`` (m, 2) m to every node, and the source that attains it.
 
     Seeds: the water nodes within ``radius`` cells of a source (with an open segment), the segment timed like an
-    edge leaving at t0. Then Dijkstra on an indexed binary heap (``where``: −1 never queued, −2 settled, else the
-    heap slot), edge e from node u timed c_e(t0 + T_u) (:func:`_edge_time`), read from ``tables`` (Kt, C, E)
-    (:func:`_edge_tables`, the same numbers) where it has them. ``samples`` (K, C, 2) are w at the lattice times
-    origin + (first + k)Δt; ``graph`` is :meth:`_Graph.arguments`. Returns 1 when a crossing goes past the
-    last sample (``hold`` False), else 0.
+    edge leaving at t0. Then a label-setting search, edge e from node u timed c_e(t0 + T_u) (:func:`_edge_time`),
+    read from ``tables`` (Kt, C, E) (:func:`_edge_tables`, the same numbers) where it has them. With tables
+    whose crossings all lie in [``width``, ``longest``] (``width`` > 0) the queue is Dial's buckets of that
+    width, which settle every node of the earliest bucket at once (exact: an edge of at least ``width`` cannot
+    improve a node of its own bucket); else an indexed binary heap (Dijkstra). ``samples`` (K, C, 2) are w at the
+    lattice times origin + (first + k)Δt; ``graph`` is :meth:`_Graph.arguments`. Returns 1 when a crossing goes
+    past the last sample (``hold`` False), 2 when a crossing outside [width, longest] meets the buckets (the
+    caller then runs the heap), else 0.
     """
     nx, ny, origin_x, origin_y, hx, hy, offsets, unit, length, land, blocked, has_land, radius, delta = graph
     n_cells = nx * ny
@@ -718,10 +807,10 @@ def _dijkstra(samples, first, origin, dt, hold, tables, t0, speed, graph, source
         times[c] = np.inf
         owner[c] = -1
         where[c] = -1
-    size = 0
     if n_samples > 1 and t0 > t_last and not hold:
         return 1
     k0, a0 = _departure_index(t0, first, origin, dt, n_samples)
+    latest_seed = 0.0
     for s in range(sources.shape[0]):
         px = (sources[s, 0] - origin_x) / hx
         py = (sources[s, 1] - origin_y) / hy
@@ -746,17 +835,21 @@ def _dijkstra(samples, first, origin, dt, hold, tables, t0, speed, graph, source
                         return 1
                     if tau == np.inf:
                         continue
-                size = _relax(c, tau, source_ids[s], times, owner, heap, where, size)
+                if tau < times[c]:
+                    times[c] = tau
+                    owner[c] = source_ids[s]
+                    latest_seed = max(latest_seed, tau)
+    # Buckets span the longest step a label can take past the current one (an edge, or a seed from 0).
+    head = np.full(int(max(longest, latest_seed) / width) + 3 if width > 0.0 else 1, -1, dtype=np.int64)
+    size = 0
+    for c in range(n_cells):
+        if times[c] < np.inf:
+            size = _enqueue(c, times, width, head, later, earlier, heap, where, size)
     n_edges = offsets.shape[0]
     n_tables = tables.shape[0]
+    cursor = 0
     while size > 0:
-        u = heap[0]
-        size -= 1
-        if size > 0:
-            heap[0] = heap[size]
-            where[heap[0]] = 0
-            _sift_down(heap, where, times, 0, size)
-        where[u] = -2
+        u, size, cursor = _dequeue(times, width, head, later, earlier, heap, where, size, cursor)
         tau_u = times[u]
         departure = t0 + tau_u
         if n_samples > 1 and departure > t_last and not hold:
@@ -779,10 +872,14 @@ def _dijkstra(samples, first, origin, dt, hold, tables, t0, speed, graph, source
                         return 1
                     if crossing == np.inf:
                         continue
+                    if width > 0.0 and not (width <= crossing <= longest):
+                        return 2
                 v = u + delta[e]
                 tau_v = tau_u + crossing
-                if tau_v < times[v]:  # tested here, not only in _relax: keeps the loop tight (3× faster)
-                    size = _relax(v, tau_v, source, times, owner, heap, where, size)
+                if tau_v < times[v]:  # tested here, not only in _enqueue: keeps the loop tight (3× faster)
+                    times[v] = tau_v
+                    owner[v] = source
+                    size = _enqueue(v, times, width, head, later, earlier, heap, where, size)
             continue
         for e in range(n_edges):
             jx, jy = u % nx + offsets[e, 0], u // nx + offsets[e, 1]
@@ -796,9 +893,13 @@ def _dijkstra(samples, first, origin, dt, hold, tables, t0, speed, graph, source
                 return 1
             if crossing == np.inf:
                 continue
+            if width > 0.0 and not (width <= crossing <= longest):
+                return 2
             tau_v = tau_u + crossing
             if tau_v < times[v]:
-                size = _relax(v, tau_v, source, times, owner, heap, where, size)
+                times[v] = tau_v
+                owner[v] = source
+                size = _enqueue(v, times, width, head, later, earlier, heap, where, size)
     return 0
 
 
@@ -812,13 +913,14 @@ def _edge_from(u, e, samples, first, origin, dt, hold, k, a, graph, u2):
 
 
 @njit(inline="always")
-def _edge_table_row(samples, first, origin, dt, u2, graph, row, tables, r, u):
-    """``tables[r, u]``: each edge's crossing time from node u leaving at lattice row ``row`` (:func:`_crossing`,
-    ``hold`` False: −1 where it runs past the samples; in a steady current the crossing itself); +inf off the
-    grid, over land or where the track cannot be held. The arithmetic of :func:`_dijkstra` without tables.
+def _edge_table_row(half, first, origin, dt, u2, graph, row, tables, r, u):
+    """``tables[r, u]``: each edge's crossing time from node u leaving at lattice row ``row`` (:func:`_crossing`
+    on the midpoints' samples ``half``, :func:`_half_nodes`; ``hold`` False: −1 where it runs past the samples;
+    in a steady current the crossing itself); +inf off the grid, over land or where the track cannot be held.
+    The arithmetic of :func:`_dijkstra` without tables.
     """
     nx, ny, origin_x, origin_y, hx, hy, offsets, unit, length, land, blocked, has_land, radius, delta = graph
-    steady = samples.shape[0] == 1
+    steady = half.shape[0] == 1
     t_k = origin + (first + row) * dt
     ix, iy = u % nx, u // nx
     for e in range(offsets.shape[0]):
@@ -826,9 +928,9 @@ def _edge_table_row(samples, first, origin, dt, u2, graph, row, tables, r, u):
         if jx < 0 or jx >= nx or jy < 0 or jy >= ny or (has_land and blocked[u, e]):
             tables[r, u, e] = np.inf
             continue
-        mx, my = ix + 0.5 * offsets[e, 0], iy + 0.5 * offsets[e, 1]
-        tables[r, u, e] = _crossing(samples, first, origin, dt, steady, 0.0 if steady else t_k, mx, my, nx, ny,
-                                    unit[e, 0], unit[e, 1], u2, length[e])  # fmt: skip
+        tables[r, u, e] = _crossing(half, first, origin, dt, steady, 0.0 if steady else t_k, float(ix + jx),
+                                    float(iy + jy), 2 * nx - 1, 2 * ny - 1, unit[e, 0], unit[e, 1], u2, length[e],
+                                    True)  # fmt: skip
 
 
 @njit(parallel=True)
@@ -837,70 +939,85 @@ def _edge_tables(samples, first, origin, dt, speed, graph, rows, tables):
     over the cores.
     """
     u2 = speed * speed
+    half = _half_nodes(samples, graph[0], graph[1])
     for r in range(rows.size):
         for u in prange(graph[0] * graph[1]):
-            _edge_table_row(samples, first, origin, dt, u2, graph, rows[r], tables, r, u)
+            _edge_table_row(half, first, origin, dt, u2, graph, rows[r], tables, r, u)
 
 
 @njit
-def _first_arrival_one(
-    b, samples, first, flow_of, origin, dt, hold, tables, t0, speed, graph, positions, times, owner, status
-):
-    n_cells = times.shape[1]
+def _search(samples, first, origin, dt, hold, tables, width, longest, t0, speed, graph, sources, source_ids, times,
+            owner):  # fmt: skip
+    """:func:`_dijkstra` with its queue's arrays, on the heap again when the buckets report status 2."""
+    n_cells = times.shape[0]
     heap = np.empty(n_cells, dtype=np.int64)
     where = np.empty(n_cells, dtype=np.int64)
-    ids = np.arange(positions.shape[1])
-    f = flow_of[b]
-    status[b] = _dijkstra(samples[f], first[f], origin, dt, hold, tables, t0[b], speed, graph, positions[b], ids,
-                          times[b], owner[b], heap, where)  # fmt: skip
+    later = np.empty(n_cells, dtype=np.int64)
+    earlier = np.empty(n_cells, dtype=np.int64)
+    status = _dijkstra(samples, first, origin, dt, hold, tables, width, longest, t0, speed, graph, sources,
+                       source_ids, times, owner, heap, where, later, earlier)  # fmt: skip
+    if status == 2:
+        status = _dijkstra(samples, first, origin, dt, hold, tables, 0.0, 0.0, t0, speed, graph, sources,
+                           source_ids, times, owner, heap, where, later, earlier)  # fmt: skip
+    return status
 
 
 @njit
-def _first_arrival(samples, first, flow_of, origin, dt, hold, tables, t0, speed, graph, positions, times, owner,
-                   status):  # fmt: skip
+def _first_arrival(samples, first, flow_of, origin, dt, hold, tables, width, longest, t0, speed, graph, positions,
+                   times, owner, status):  # fmt: skip
     """The multi-source pass of every copy b: ``times[b]`` (s after t0[b]) and ``owner[b]`` (−1: unreached).
 
     Copy b reads the samples (F, K, C, 2) ``samples[flow_of[b]]``, whose first row is lattice index
     ``first[flow_of[b]]``; ``tables`` (Kt, C, E) are shared (F = 1) or empty.
     """
+    ids = np.arange(positions.shape[1])
     for b in range(positions.shape[0]):
-        _first_arrival_one(
-            b, samples, first, flow_of, origin, dt, hold, tables, t0, speed, graph, positions, times, owner, status
-        )
+        f = flow_of[b]
+        status[b] = _search(samples[f], first[f], origin, dt, hold, tables, width, longest, t0[b], speed, graph,
+                            positions[b], ids, times[b], owner[b])  # fmt: skip
 
 
 @njit(parallel=True)
-def _first_arrival_parallel(samples, first, flow_of, origin, dt, hold, tables, t0, speed, graph, positions, times,
-                            owner, status):  # fmt: skip
+def _first_arrival_parallel(samples, first, flow_of, origin, dt, hold, tables, width, longest, t0, speed, graph,
+                            positions, times, owner, status):  # fmt: skip
     """:func:`_first_arrival` with the copies spread over the cores (the same arithmetic per copy)."""
+    ids = np.arange(positions.shape[1])
     for b in prange(positions.shape[0]):
-        _first_arrival_one(
-            b, samples, first, flow_of, origin, dt, hold, tables, t0, speed, graph, positions, times, owner, status
-        )
+        f = flow_of[b]
+        status[b] = _search(samples[f], first[f], origin, dt, hold, tables, width, longest, t0[b], speed, graph,
+                            positions[b], ids, times[b], owner[b])  # fmt: skip
 
 
 @njit
-def _per_source_one(i, samples, first, origin, dt, hold, tables, t0, speed, graph, sources, times, owner, status):
-    n_cells = times.shape[1]
-    heap = np.empty(n_cells, dtype=np.int64)
-    where = np.empty(n_cells, dtype=np.int64)
-    ids = np.full(1, i, dtype=np.int64)
-    status[i] = _dijkstra(samples, first, origin, dt, hold, tables, t0, speed, graph, sources[i : i + 1], ids,
-                          times[i], owner[i], heap, where)  # fmt: skip
-
-
-@njit
-def _per_source(samples, first, origin, dt, hold, tables, t0, speed, graph, sources, times, owner, status):
+def _per_source(samples, first, origin, dt, hold, tables, width, longest, t0, speed, graph, sources, times, owner,
+                status):  # fmt: skip
     """One single-source pass per vessel: ``times[i]`` (s after t0) from ``sources[i]``; ``samples`` (K, C, 2)."""
     for i in range(sources.shape[0]):
-        _per_source_one(i, samples, first, origin, dt, hold, tables, t0, speed, graph, sources, times, owner, status)
+        status[i] = _search(samples, first, origin, dt, hold, tables, width, longest, t0, speed, graph,
+                            sources[i : i + 1], np.full(1, i, dtype=np.int64), times[i], owner[i])  # fmt: skip
 
 
 @njit(parallel=True)
-def _per_source_parallel(samples, first, origin, dt, hold, tables, t0, speed, graph, sources, times, owner, status):
+def _per_source_parallel(samples, first, origin, dt, hold, tables, width, longest, t0, speed, graph, sources, times,
+                         owner, status):  # fmt: skip
     """:func:`_per_source` with the vessels spread over the cores."""
     for i in prange(sources.shape[0]):
-        _per_source_one(i, samples, first, origin, dt, hold, tables, t0, speed, graph, sources, times, owner, status)
+        status[i] = _search(samples, first, origin, dt, hold, tables, width, longest, t0, speed, graph,
+                            sources[i : i + 1], np.full(1, i, dtype=np.int64), times[i], owner[i])  # fmt: skip
+
+
+@njit
+def _row_bounds(tables, low, high):
+    """Per table row, the least and the greatest crossing time that is finite and set (not −1)."""
+    for r in range(tables.shape[0]):
+        lo, hi = np.inf, 0.0
+        for u in range(tables.shape[1]):
+            for e in range(tables.shape[2]):
+                c = tables[r, u, e]
+                if c >= 0.0 and c < np.inf:
+                    lo = min(lo, c)
+                    hi = max(hi, c)
+        low[r], high[r] = lo, hi
 
 
 # ------------------------------------------------------------------------------------------ samples of the current
@@ -953,6 +1070,8 @@ class _Flows:
         dt: Δt, s.
         hold: past the last sample, hold it (else the kernels report the crossing, status 1).
         tables: (Kt, C, E) crossing times leaving at lattice rows 0..Kt−1 of flow 0 (F = 1), or (0, 0, 0).
+        width: a little under the least crossing in ``tables`` (the bucket width), s; 0: no buckets.
+        longest: a little over the greatest finite crossing in ``tables``, s.
     """
 
     samples: FloatArray
@@ -961,10 +1080,13 @@ class _Flows:
     dt: float
     hold: bool
     tables: FloatArray
+    width: float = 0.0
+    longest: float = 0.0
 
     def arguments(self, f: int) -> tuple[Any, ...]:
-        """The single-flow arguments of flow ``f`` (samples, first, origin, dt, hold, tables)."""
-        return (self.samples[f], int(self.first[f]), self.origin, self.dt, self.hold, self.tables)
+        """The single-flow arguments of flow ``f`` (samples, first, origin, dt, hold, tables, width, longest)."""
+        return (self.samples[f], int(self.first[f]), self.origin, self.dt, self.hold, self.tables, self.width,
+                self.longest)  # fmt: skip
 
 
 _NO_TABLES = np.empty((0, 0, 0))
@@ -986,6 +1108,7 @@ class _FlowTables:
         self.samples = np.empty((0, grid.n_cells, 2))
         self.tables = _NO_TABLES
         self.complete = np.zeros(0, dtype=bool)  # per table row: no crossing ran past the samples
+        self.bounds = (0.0, 0.0)  # (width, longest) of the tables' crossings, for the bucket queue
 
     def flows(self, first: int, last: int, hold: bool, passes: int) -> _Flows:
         """Samples of lattice indices first..last (one when steady) and, when worth it, the tables of rows
@@ -997,11 +1120,12 @@ class _FlowTables:
         self._sample(first, last)
         rows = 1 if self.steady else self.samples.shape[0] - 1
         entries = rows * self.graph.n_cells * self.graph.offsets.shape[0]
-        if entries <= TABLE_BUDGET_ENTRIES and (self.calls >= 2 or passes >= (1 if self.steady else 2 * rows)):
+        if 0 < entries <= TABLE_BUDGET_ENTRIES and (self.calls >= 2 or passes >= (1 if self.steady else 2 * rows)):
             self._table(rows)
         else:
             self.tables, self.complete = _NO_TABLES, np.zeros(0, dtype=bool)
-        return _Flows(self.samples[None], np.array([self.first]), 0.0, self.dt, hold, self.tables)
+        width, longest = self.bounds if self.tables.shape[0] else (0.0, 0.0)
+        return _Flows(self.samples[None], np.array([self.first]), 0.0, self.dt, hold, self.tables, width, longest)
 
     def _sample(self, first: int, last: int) -> None:
         if first == self.first and last - first + 1 == self.samples.shape[0]:
@@ -1028,7 +1152,7 @@ class _FlowTables:
                 source = r + shift
                 if 0 <= source < old_tables.shape[0] and old_complete[source]:
                     tables[r], complete[r] = old_tables[source], True
-            self.tables, self.complete = tables, complete
+            self.tables, self.complete, self.bounds = tables, complete, (0.0, 0.0)
 
     def _table(self, rows: int) -> None:
         if self.tables.shape[0] != rows:
@@ -1041,6 +1165,13 @@ class _FlowTables:
             _edge_tables(self.samples, self.first, 0.0, self.dt, self.speed, self.graph.arguments(), todo, built)
             self.tables[todo] = built
             self.complete[todo] = ~np.any(built < 0.0, axis=(1, 2))
+        if todo.size or self.bounds == (0.0, 0.0):
+            low, high = np.empty(rows), np.empty(rows)
+            _row_bounds(self.tables, low, high)
+            least, most = float(low.min()), float(high.max())
+            # A hair outside the tabled range, so that a blend's rounding stays inside it.
+            valid = 0.0 < least <= most < np.inf
+            self.bounds = (least * (1.0 - 1e-9), most * (1.0 + 1e-9)) if valid else (0.0, 0.0)
 
 
 #: Kept currents (:class:`_FlowTables`) and graphs, most recent last; a few, as an env has one of each.
