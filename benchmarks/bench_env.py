@@ -43,18 +43,26 @@ def numba_threads() -> int:
 
 
 def bench_single(
-    seconds: float = 3.0, seed: int = 0, scenario: str = "default", grid_cells: int = 64, n_vessels: int = 8
+    seconds: float = 3.0,
+    seed: int = 0,
+    scenario: str = "default",
+    grid_cells: int = 64,
+    n_vessels: int = 8,
+    overrides: dict[str, Any] | None = None,
+    name: str | None = None,
 ) -> Any:
-    """The single env through :func:`benchmarks.peers.measure_parallel_env` (MPE2's protocol)."""
+    """The single env through :func:`benchmarks.peers.measure_parallel_env` (MPE2's protocol); ``overrides`` are
+    scenario keyword overrides (e.g. ``{"action_mode": "waypoint"}``).
+    """
     from benchmarks.peers import measure_parallel_env
     from flowcov_env import parallel_env
 
     def make():
-        return parallel_env(scenario=scenario, grid_cells=grid_cells, n_vessels=n_vessels)
+        return parallel_env(scenario=scenario, grid_cells=grid_cells, n_vessels=n_vessels, **(overrides or {}))
 
     make().reset(seed=seed)  # compile / load the kernels before the clock starts
     return measure_parallel_env(
-        make, seconds=seconds, seed=seed, name=f"flowcov single env ({scenario}, n={n_vessels}, {grid_cells}²)"
+        make, seconds=seconds, seed=seed, name=name or f"flowcov single env ({scenario}, n={n_vessels}, {grid_cells}²)"
     )
 
 

@@ -1198,9 +1198,16 @@ def _graph(grid: Grid, land: BoolArray | None, radius: int) -> _Graph:
 
 
 def _flow_tables(flow: Any, graph: _Graph, grid: Grid, speed: float, steady: bool, dt: float) -> _FlowTables:
-    key = (id(flow), id(graph), speed, steady, dt)
+    """The kept samples and tables of ``flow`` on ``graph``: shared by equal currents (frozen dataclasses compare
+    by value, so the envs of a vector env share one), by identity for an unhashable one (gridded data).
+    """
+    try:
+        identity: Any = (hash(flow), flow)
+    except TypeError:
+        identity = id(flow)
+    key = (identity, id(graph), speed, steady, dt)
     entry = _FLOW_CACHE.get(key)
-    if entry is not None and entry.flow is flow and entry.graph is graph:
+    if entry is not None and (entry.flow is flow or entry.flow == flow) and entry.graph is graph:
         _FLOW_CACHE.move_to_end(key)
         return entry
     return _remember(_FLOW_CACHE, key, _FlowTables(flow, graph, grid, speed, steady, dt))
