@@ -15,8 +15,10 @@ over its ``physics_substeps``):
    and the current it measures, frozen (Euclidean cells in a Euclidean scenario); its estimated mass and
    centroid Ĉ_i (17) use φ̂_i = Kᵀâ_i.
 4. **Guidance** (:mod:`baselines.guidance`): (19) towards Ĉ_i (kept inside Q: an empty cell's
-   "centroid" is the vessel's own position, which may lie outside) with the speed bound, the arrival radius
-   and station keeping against the current.
+   "centroid" is the vessel's own position, which may lie outside; and at sea: a target on the current's land
+   goes to the nearest coast point, pushed out to sea by the departure radius plus half a grid cell,
+   :func:`baselines.land.project_to_water`) with the speed bound, the arrival radius and station keeping
+   against the current.
 5. **Adaptive backstepping** (:mod:`baselines.backstepping`): (40)/(44) with the 6-parameter Θ and a
    numerically filtered α̇ (the α̇ route is stated there), Θ̂(0) = 0, output τ_u, τ_r normalised into the
    env's ``action_mode="thrust"`` action τ/τ_max.
@@ -43,6 +45,7 @@ from numpy.typing import NDArray
 from baselines.backstepping import AdaptiveBackstepping, BacksteppingConfig, theta_of
 from baselines.estimator import DensityEstimator, EstimatorConfig
 from baselines.guidance import STATION, GuidanceConfig, guidance
+from baselines.land import Shore, default_margin, project_to_water
 from baselines.local_cells import boundary_weights, descent_targets, local_partition, view_positions, with_density
 from baselines.policy import Actions, Observations
 from flowcov_env.currents import ZeroCurrent
@@ -206,6 +209,7 @@ PRESETS: dict[str, AdaptiveCoverageConfig] = {
     "still_water": _cybership_config(),
     "gauss_markov": _cybership_current_config(),
     "zuo2016": _zuo2016_config(),
+    "dataset": _zuo2016_config(),  # the same 10 m ASV at km scale
 }
 
 
@@ -336,6 +340,10 @@ class CoverageController:
         x_min, x_max, y_min, y_max = env.region
         half = 0.5 * np.array([(x_max - x_min) / env.grid.cells_x, (y_max - y_min) / env.grid.cells_y])
         self._target_box = (np.array([x_min, y_min]) + half, np.array([x_max, y_max]) - half)
+        self._shore = Shore.of(env.config.current, env.grid)  # None without land
+        # a target projected off the land keeps the departure radius (the farthest a station-keeping vessel
+        # strays from its target before it cruises back) plus half a cell clear of the coast
+        self._coast_margin = default_margin(env.grid) + self.config.guidance.departure_radius
         self.low_level = AdaptiveBackstepping(self.config.backstepping, env.config.n_vessels, self._limits)
         self.diagnostics: dict[str, FloatArray] = {}
         self._mode: NDArray[np.int64] | None = None
@@ -359,6 +367,9 @@ class CoverageController:
         # cell_statistics and would hold station there; every target is kept inside Q (by half a grid
         # spacing, which never moves a true centroid: it is a weighted mean of grid points)
         target = np.clip(target, self._target_box[0], self._target_box[1])
+        # a target on land (a cell wrapping round an island, an estimated cell that ignores the land) goes to
+        # the nearest coast point, the coast margin out to sea (baselines.land)
+        target = project_to_water(target, self._shore, self._coast_margin, self._target_box)
         heading, body = parts["heading"], parts["body_velocity"]
         out = guidance(
             self.config.guidance,

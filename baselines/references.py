@@ -4,8 +4,12 @@ The metric at time t is the env's: the scenario's current with its time course f
 current (it carries no state), and, for a stochastic current (a state drawn by the env), the current
 measured at t held constant, which is exactly what the env's metric does with a Gauss–Markov current
 (it freezes w at its present value). References are computed by :func:`baselines.lloyd.best_cvt`
-(random restarts plus warm starts) and refined on H itself by :func:`baselines.lloyd.refine_cost`
-(H*, the cost minimum near the best CVT; equal to H_CVT for the Euclidean metric).
+(random restarts plus warm starts) and refined on H itself (H*, the cost minimum near the best CVT; equal to
+H_CVT for the Euclidean metric): by :func:`baselines.lloyd.refine_cost` for the warped metric, by
+:func:`baselines.lloyd.refine_reach` for the travel-time metric (kind ``"reach"``, whose centroids are as
+heuristic a target as the warped ones). The travel-time metric depends on the time through the current unless
+the current is steady (as the env decides, ``flowcov_env.core``), so H_CVT(t) is computed at each sample time
+then.
 """
 
 from __future__ import annotations
@@ -16,7 +20,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from baselines.lloyd import best_cvt, refine_cost
+from baselines.lloyd import best_cvt, refine_cost, refine_reach
+from flowcov_env.core import _is_steady
 from flowcov_env.currents import ConstantCurrent, CurrentField
 from flowcov_env.partition import Grid
 from flowcov_env.scenarios import ScenarioConfig
@@ -60,11 +65,15 @@ def reference_task(
     state = np.zeros((0,))
     if config.current.state_size > 0:  # stochastic: freeze the measured w
         current = ConstantCurrent(velocity_xy=(float(measured_current[0]), float(measured_current[1])))
-    time_matters = config.metric.kind == "warped" and not isinstance(current, ConstantCurrent)
+    kind = config.metric.kind
+    # the metric changes with t: the warped one unless w is constant, the travel time unless the flow is steady
+    time_matters = (kind == "warped" and not isinstance(current, ConstantCurrent)) or (
+        kind == "reach" and not _is_steady(current)
+    )
     digest = hashlib.sha1()
     digest.update(np.ascontiguousarray(density).tobytes())
     digest.update(repr((config.metric, grid, config.n_vessels)).encode())
-    if config.metric.kind == "warped":
+    if kind in ("warped", "reach"):
         digest.update(repr(current).encode())
     if time_matters:
         digest.update(repr(round(float(t), 6)).encode())
@@ -88,7 +97,9 @@ def solve_reference(
     seed: int = 0,
     refine: bool = True,
 ) -> ReferenceResult:
-    """best_cvt with ``restarts`` random and the given warm starts, then refine_cost from the best."""
+    """best_cvt with ``restarts`` random and the given warm starts, then H* from the best: ``refine_cost`` (warped)
+    or ``refine_reach`` (travel time), never above H_CVT; H* = H_CVT for the Euclidean metric or ``refine=False``.
+    """
     metric = task.config.metric
     speed_bound = task.current.max_speed(2.0 * task.config.episode_duration + task.t)  # the env's bound
     result = best_cvt(
@@ -109,6 +120,11 @@ def solve_reference(
     refined = result.cost
     if refine and metric.kind == "warped":
         _, refined = refine_cost(
+            result.positions, task.density, task.grid, metric, task.current, task.current_state, task.t
+        )
+        refined = min(refined, result.cost)
+    elif refine and metric.kind == "reach":
+        _, refined = refine_reach(
             result.positions, task.density, task.grid, metric, task.current, task.current_state, task.t
         )
         refined = min(refined, result.cost)
