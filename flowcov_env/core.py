@@ -4,7 +4,7 @@ One decision flows one way (STYLE.md, "One step, flowing one way"):
 
     actions (B, n, 2), validated once
       → :func:`integrate`      the vessels over one control period (RK4 substeps, current at the vessels)
-      → :func:`stop_on_land`   vessels that would end a control period on land keep their last pose, ν = 0
+      → :func:`stop_on_land`   vessels that would end a control period on land keep their last position, u = v = 0
       → :func:`advance_current` a stochastic current's state
       → :func:`partition`      labels, masses, centroids, cell costs and H, computed once
       → :func:`rewards`        (B, n)
@@ -451,14 +451,20 @@ def stop_on_land(
     model: StepModel, eta: FloatArray, eta_next: FloatArray, nu_next: FloatArray
 ) -> tuple[FloatArray, FloatArray, NDArray[np.bool_]]:
     """Vessels whose new position after a control period is on land are stopped at the coast: they keep their
-    last pose ``eta`` (position at sea and heading), their body velocities ν are zeroed. Returns the new η and
-    ν (B, n, 3) and the contacts (B, n) bool (all False, the arrays unchanged, without land).
+    last position at sea, turn to their new heading and keep their yaw rate, and lose their surge and sway
+    velocities (u = v = 0). Keeping the turn lets a vessel pressed against the coast by the current come about
+    and leave under its own thrust; restoring the whole last pose pinned it there for hundreds of decisions.
+    Returns the new η and ν (B, n, 3) and the contacts (B, n) bool (all False, the arrays unchanged, without land).
     """
     contact = on_land(model, eta_next[..., :2])
     if not contact.any():
         return eta_next, nu_next, contact
     keep = contact[..., None]
-    return np.where(keep, eta, eta_next), np.where(keep, 0.0, nu_next), contact
+    eta_out = eta_next.copy()
+    eta_out[..., :2] = np.where(keep, eta[..., :2], eta_next[..., :2])
+    nu_out = nu_next.copy()
+    nu_out[..., :2] = np.where(keep, 0.0, nu_next[..., :2])
+    return eta_out, nu_out, contact
 
 
 def advance_current(

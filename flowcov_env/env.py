@@ -96,7 +96,7 @@ each preset's rewards take are measured in `docs/model.md` ("Reward ranges").
 ## Land
 A current that knows land (`Island`, a `GriddedCurrent` from data) makes it an obstacle: no density mass there,
 the travel-time partition goes round it, starts are drawn again until they are at sea, and a vessel whose
-physics step would end on land keeps its last pose at sea with its velocities zeroed, reported as
+physics step would end on land keeps its last position at sea (turning to its new heading, u = v = 0), reported as
 `infos[a]["on_land"] = True` for that step (no penalty: the lost motion is the cost).
 
 ## Starting State

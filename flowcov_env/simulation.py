@@ -287,9 +287,10 @@ class Simulation:
 
         Land (a current with ``land(points)``, e.g. :class:`~flowcov_env.currents.Island`): a vessel whose
         position after a control period's physics would be on land is stopped at the coast: it keeps its last
-        pose at sea (position and heading), its body velocities (u, v, r) are set to 0, and :attr:`on_land`
-        (B, n) records the contact, True when it happened in any control period of the step (``infos()["on_land"]``;
-        the next step's physics starts from rest there). There is no reward penalty for it: the stopped vessel
+        position at sea, takes its new heading and yaw rate, loses its surge and sway (u = v = 0), and
+        :attr:`on_land` (B, n) records the contact, True when it happened in any control period of the step
+        (``infos()["on_land"]``; the next step's physics starts there, turning but not moving). There is no
+        reward penalty for it: the stopped vessel
         loses the step's motion, which the coverage reward already prices.
 
         Raises:

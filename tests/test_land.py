@@ -10,7 +10,7 @@ import pettingzoo
 import pytest
 from pettingzoo.test import parallel_api_test, parallel_seed_test
 
-from flowcov_env import BatchedFlowCoverageEnv, make_scenario, parallel_env
+from flowcov_env import BatchedFlowCoverageEnv, core, make_scenario, parallel_env
 from flowcov_env.core import StepModel
 from flowcov_env.currents import Island, TidalStream
 
@@ -114,8 +114,8 @@ def test_on_land_flag_when_driven_into_the_coast():
         assert infos[env.possible_agents[0]]["on_land"] == bool(simulation.on_land[0, 0])
         if simulation.on_land[0, 0]:
             hit = step
-            assert np.array_equal(simulation.eta[0, 0], before)  # it kept its last pose at sea
-            assert np.all(simulation.nu[0, 0] == 0.0)  # and was stopped
+            assert np.array_equal(simulation.eta[0, 0, :2], before[:2])  # it kept its last position at sea
+            assert np.all(simulation.nu[0, 0, :2] == 0.0)  # and lost its surge and sway
             break
     assert hit is not None, "full thrust at the coast never touched land"
     assert not simulation.on_land[0, 1:].any()
@@ -164,3 +164,21 @@ def test_deterministic_under_seed():
     assert np.array_equal(runs[0], runs[1])
     env = parallel_env(scenario="coastal", **FAST)
     assert not np.array_equal(runs[0], np.stack(list(_random_episode_positions(env, seed=12))))
+
+
+def test_a_stopped_vessel_keeps_its_turn():
+    """At the coast a vessel keeps its last position, takes its new heading and yaw rate and loses u and v, so
+    that it can come about and leave (restoring the whole pose pinned it against an onshore current).
+    """
+    model = StepModel(make_scenario("coastal", grid_cells=16))
+    island = model.config.current
+    sea, ashore = [island.centre[0] - island.radius - 1.0, island.centre[1]], list(island.centre)
+    eta = np.array([[[*sea, 0.1], [5.0, 5.0, 0.2]]])
+    eta_next = np.array([[[*ashore, 0.7], [5.5, 5.0, 0.3]]])
+    nu_next = np.array([[[1.0, 0.2, 0.05], [0.5, 0.0, 0.01]]])
+    eta_out, nu_out, contact = core.stop_on_land(model, eta, eta_next, nu_next)
+    assert contact.tolist() == [[True, False]]
+    np.testing.assert_array_equal(eta_out[0, 0], [*sea, 0.7])
+    np.testing.assert_array_equal(nu_out[0, 0], [0.0, 0.0, 0.05])
+    np.testing.assert_array_equal(eta_out[0, 1], eta_next[0, 1])
+    np.testing.assert_array_equal(nu_out[0, 1], nu_next[0, 1])

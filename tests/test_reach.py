@@ -524,3 +524,21 @@ def test_kept_edge_tables_change_nothing(current, monkeypatch):
         fresh_labels, fresh_costs = run(t)
         np.testing.assert_array_equal(fresh_labels, labels)
         np.testing.assert_array_equal(fresh_costs, costs)
+
+
+def test_a_vessel_outside_the_region_still_reaches_it():
+    """A vessel carried out of Q seeds from the nodes nearest to it (it was left with no seed at all, every point
+    unreachable and H = 0): in still water its times are the straight lines to the points whose line enters Q
+    through the seeds (x ≥ 300 m here; the graph cannot leave Q, so a line that grazes its edge is longer).
+    """
+    grid = Grid((0.0, L, 0.0, L), 32, 32)
+    outside = np.array([[-60.0, 500.0]])
+    times = reach_times(grid, outside, U, ZeroCurrent())[0]
+    exact = np.hypot(*(grid.points - outside[0]).T) / U
+    assert np.all(np.isfinite(times))
+    seen = grid.points[:, 0] >= 300.0
+    np.testing.assert_allclose(times[seen], exact[seen], rtol=0.01)
+    assert np.all(times >= exact * (1.0 - 1e-9))  # never faster than the straight line
+    stats = reach_partition(grid, np.array([[[-400.0, 620.0], [500.0, 500.0]]]), np.ones((1, grid.n_cells)), U,
+                            ZeroCurrent(), None, 0.0)  # fmt: skip
+    assert stats.unreachable_mass[0] == 0.0 and (stats.labels[0] == 0).any()

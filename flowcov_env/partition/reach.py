@@ -47,11 +47,12 @@ The method is a shortest path on the grid graph:
   cells taken as closed squares around the nodes: so a diagonal never slips between two land cells that meet at
   a corner, and a coastline is kept at least half a cell off (an obstacle grows by up to about h/2).
 * **Sources.** A vessel at a continuous position p seeds every water node q within R cells of it (in cell
-  units, and with an open straight segment to it) with the time of the straight segment p → q, timed as an
-  edge (the closed form :func:`flowcov_env.partition.metric.travel_time` through the current at the segment's
-  midpoint, in a steady current); Dijkstra then runs from all the seeds. One multi-source pass labels every
-  node with the first vessel to arrive (the partition needs only the least time and its owner);
-  :func:`reach_times` runs one pass per vessel instead.
+  units, and with an open straight segment to it; a vessel off the nodes' hull, outside Q, seeds the nodes
+  within R cells of the hull's point nearest to it, so that it still reaches Q) with the time of the straight
+  segment p → q, timed as an edge (the closed form :func:`flowcov_env.partition.metric.travel_time` through
+  the current at the segment's midpoint, in a steady current); Dijkstra then runs from all the seeds. One
+  multi-source pass labels every node with the first vessel to arrive (the partition needs only the least time
+  and its owner); :func:`reach_times` runs one pass per vessel instead.
 
 A vessel whose seeds are all land or blocked reaches nothing (an empty cell). Where the current beats U the
 reachable set is a cone downstream, and the graph reaches it only up to its last stencil direction inside it.
@@ -814,11 +815,13 @@ def _dijkstra(samples, first, origin, dt, hold, tables, width, longest, t0, spee
     for s in range(sources.shape[0]):
         px = (sources[s, 0] - origin_x) / hx
         py = (sources[s, 1] - origin_y) / hy
-        for iy in range(max(0, int(math.ceil(py - radius))), min(ny - 1, int(math.floor(py + radius))) + 1):
-            for ix in range(max(0, int(math.ceil(px - radius))), min(nx - 1, int(math.floor(px + radius))) + 1):
-                gx, gy = ix - px, iy - py
-                if gx * gx + gy * gy > radius * radius:
+        # A source off the node hull (outside Q, or in its outer half cell) seeds round its nearest hull point.
+        qx, qy = min(max(px, 0.0), nx - 1.0), min(max(py, 0.0), ny - 1.0)
+        for iy in range(max(0, int(math.ceil(qy - radius))), min(ny - 1, int(math.floor(qy + radius))) + 1):
+            for ix in range(max(0, int(math.ceil(qx - radius))), min(nx - 1, int(math.floor(qx + radius))) + 1):
+                if (ix - qx) ** 2 + (iy - qy) ** 2 > radius * radius:
                     continue
+                gx, gy = ix - px, iy - py
                 c = iy * nx + ix
                 if land[c]:
                     continue
