@@ -98,8 +98,8 @@ CROSSING_STEPS = 4
 #: Most steps of a crossing (a current that slows the vessel 64-fold along an edge makes it impassable).
 MAX_CROSSING_STEPS = 256
 
-#: Most entries of the edge crossing tables one kept current gets (8 bytes each: 64 MiB; past it, no tables).
-TABLE_BUDGET_ENTRIES = 1 << 23
+#: Most entries of the edge crossing tables one kept current gets (8 bytes each: 128 MiB; past it, no tables).
+TABLE_BUDGET_ENTRIES = 1 << 24
 
 #: Bytes of current samples held at once by :func:`reach_partition` (copies are processed in chunks under it).
 SAMPLE_BUDGET_BYTES = 1 << 28
@@ -1120,6 +1120,12 @@ class _FlowTables:
         self.calls += 1
         if self.steady:
             first = last = 0
+        elif self.samples.shape[0]:
+            # Keep the rows already held when the union still fits: a run that needed a longer horizon (the
+            # doubling in _solve) or copies at other times then find them again instead of rebuilding them.
+            low, high = min(first, self.first), max(last, self.first + self.samples.shape[0] - 1)
+            if (high - low) * self.graph.n_cells * self.graph.offsets.shape[0] <= TABLE_BUDGET_ENTRIES:
+                first, last = low, high
         self._sample(first, last)
         rows = 1 if self.steady else self.samples.shape[0] - 1
         entries = rows * self.graph.n_cells * self.graph.offsets.shape[0]
