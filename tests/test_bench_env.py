@@ -42,3 +42,12 @@ def test_batched_benchmark_passes_scenario_overrides_to_the_env(monkeypatch):
     assert built[0].metric.travel_time == "frozen" and built[0].metric.kind == "warped"
     with pytest.raises(ValueError, match="fixed_point_iteration"):
         bench_batched(num_envs=2, grid_cells=8, seconds=0.05, overrides={"metric": {"fixed_point_iteration": 0}})
+
+
+def test_single_env_benchmark_passes_scenario_overrides_and_its_name():
+    from benchmarks.bench_env import bench_single
+
+    result = bench_single(
+        seconds=0.05, scenario="vortex", grid_cells=16, overrides={"action_mode": "waypoint"}, name="vortex, waypoint"
+    )
+    assert result.name == "vortex, waypoint" and result.n_agents == 8 and result.env_steps_per_s > 0.0
