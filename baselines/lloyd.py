@@ -42,15 +42,12 @@ from baselines.adaptive_coverage import (
     preset_for,
 )
 from baselines.land import Shore, project_to_water
-from flowcov_env.core import _is_steady
 from flowcov_env.currents import CurrentField
 from flowcov_env.partition import (
-    CellStatistics,
     Grid,
     MetricConfig,
     cell_statistics,
     partition_statistics,
-    reach_partition,
     travel_cost,
 )
 
@@ -132,42 +129,6 @@ def _costs(
     return travel_cost(positions, points, metric, current, current_state, t)
 
 
-def _partition(
-    grid: Grid,
-    positions: FloatArray,
-    density: FloatArray,
-    metric: MetricConfig,
-    current: CurrentField,
-    current_state: FloatArray,
-    t: float,
-    speed_bound: float = math.inf,
-) -> CellStatistics:
-    """The env's partition of B configurations (B, n, 2), density (B, C), state (B, k).
-
-    For kind ``"reach"`` the travel-time partition exactly as the env runs it (``flowcov_env.core``): the
-    current's land, and a current the env knows to be steady sampled once (the same labels and costs as
-    sampling it over the horizon, many times faster); otherwise :func:`flowcov_env.partition.partition_statistics`.
-    """
-    if metric.kind != "reach":
-        return partition_statistics(
-            grid, positions, density, metric, current, current_state, t, speed_bound=speed_bound
-        )
-    shore = Shore.of(current, grid)  # the env's land mask, None without land
-    land = None if shore is None else np.ascontiguousarray(shore.cells.reshape(grid.n_cells))
-    return reach_partition(
-        grid,
-        positions,
-        density,
-        metric.speed,
-        current,
-        current_state,
-        np.full(positions.shape[0], float(t)),
-        land=land,
-        config=metric.reach_config(steady=_is_steady(current)),
-        parallel=False,
-    )
-
-
 def lloyd_step(
     positions: FloatArray,
     density: FloatArray,
@@ -191,7 +152,7 @@ def lloyd_step(
     batch = positions.shape[0]
     copies = np.ascontiguousarray(np.broadcast_to(density, (batch, density.shape[-1])), dtype=np.float64)
     state = np.ascontiguousarray(np.broadcast_to(current_state, (batch, np.shape(current_state)[-1])))
-    stats = _partition(grid, positions, copies, metric, current, state, t, speed_bound)
+    stats = partition_statistics(grid, positions, copies, metric, current, state, t, speed_bound=speed_bound)
     return stats.centroids, stats.total_cost
 
 
@@ -336,7 +297,7 @@ def _reach_evaluate(
     batch = candidates.shape[0]
     copies = np.ascontiguousarray(np.broadcast_to(density, (batch, density.shape[-1])), dtype=np.float64)
     state = np.ascontiguousarray(np.broadcast_to(current_state, (batch, np.shape(current_state)[-1])))
-    stats = _partition(grid, candidates, copies, metric, current, state, t)
+    stats = partition_statistics(grid, candidates, copies, metric, current, state, t)
     return np.asarray(stats.total_cost), np.asarray(stats.unreachable_mass), stats.masses, stats.centroids
 
 

@@ -21,7 +21,6 @@ import numpy as np
 from numpy.typing import NDArray
 
 from baselines.lloyd import best_cvt, refine_cost, refine_reach
-from flowcov_env.core import _is_steady
 from flowcov_env.currents import ConstantCurrent, CurrentField
 from flowcov_env.partition import Grid
 from flowcov_env.scenarios import ScenarioConfig
@@ -68,7 +67,7 @@ def reference_task(
     kind = config.metric.kind
     # the metric changes with t: the warped one unless w is constant, the travel time unless the flow is steady
     time_matters = (kind == "warped" and not isinstance(current, ConstantCurrent)) or (
-        kind == "reach" and not _is_steady(current)
+        kind == "reach" and not current.is_steady
     )
     digest = hashlib.sha1()
     digest.update(np.ascontiguousarray(density).tobytes())

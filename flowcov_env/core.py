@@ -35,7 +35,6 @@ from numpy.typing import NDArray
 
 from flowcov_env._numba import HAVE_NUMBA
 from flowcov_env.caching import TimeCache
-from flowcov_env.currents import CurrentField
 from flowcov_env.density import mixture_density, mixture_density_kernel, mixture_density_parallel
 from flowcov_env.observation import (
     ObservationLayout,
@@ -530,14 +529,9 @@ def _reach(
         current_state,
         t,
         land=model.land,
-        config=metric.reach_config(steady=_is_steady(config.current)),
+        config=metric.reach_config(steady=config.current.is_steady),
         parallel=bool(parallel and positions.shape[0] > 1),
     )
-
-
-def _is_steady(current: CurrentField) -> bool:
-    """Whether the travel-time partition samples ``current`` once (:attr:`CurrentField.is_steady`)."""
-    return current.is_steady
 
 
 def _require_reachable(stats: CellStatistics, t: FloatArray, metric: MetricConfig | None = None) -> CellStatistics:

@@ -571,19 +571,12 @@ def _half_nodes(samples, nx, ny):
 @njit(inline="always")
 def _sample_index(time, first, origin, dt, n_samples):
     """(k, a) with time = origin + (first + k + a)Δt, 0 ≤ a < 1, k the row of ``samples``: held at the first
-    sample before it, k = −1 past the last. The lattice index is absolute, so (k, a) do not depend on where the
-    samples start (``first``): a result never depends on what a cache happened to hold.
+    sample before it, k = −1 past the last (:func:`_departure_index`, bounded).
     """
-    if n_samples == 1:
-        return 0, 0.0
-    tau = (time - origin) / dt
-    lattice = math.floor(tau)
-    k = int(lattice) - first
-    if k < 0:
-        return 0, 0.0
-    if k >= n_samples - 1:
+    k, a = _departure_index(time, first, origin, dt, n_samples)
+    if k >= n_samples - 1 and n_samples > 1:
         return -1, 0.0
-    return k, tau - lattice
+    return k, a
 
 
 @njit(inline="always")
@@ -641,7 +634,10 @@ def _crossing(samples, first, origin, dt, hold, departure, mx, my, nx, ny, ux, u
 
 @njit(inline="always")
 def _departure_index(departure, first, origin, dt, n_samples):
-    """(k, a): the lattice departures t_k = origin + (first + k)Δt around ``departure`` = t_k + aΔt (k ≥ 0)."""
+    """(k, a): the lattice departures t_k = origin + (first + k)Δt around ``departure`` = t_k + aΔt (k ≥ 0; held
+    at row 0 before it). The lattice index is absolute, so (k, a) do not depend on where the samples start
+    (``first``): a result never depends on what a cache happened to hold.
+    """
     if n_samples == 1:
         return 0, 0.0
     tau = (departure - origin) / dt
