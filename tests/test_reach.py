@@ -72,6 +72,7 @@ def test_uniform_current_is_the_closed_form_and_the_warped_partition():
     times = reach_times(grid, positions, U, current)
     exact = travel_time(grid.points[None] - positions[:, None], np.array(current.velocity_xy), U)
     relative = np.abs(times - exact) / exact
+    print(f"\n  uniform current, 64²: max |ΔT|/T = {relative.max():.2e}, mean {relative.mean():.2e}")
     assert np.max(relative) < 0.01
     near = np.hypot(*(grid.points[None] - positions[:, None]).transpose(2, 0, 1)) < 3.9 * L / 64
     assert np.max(relative[near]) < 1e-12  # seeded with the closed form
@@ -97,6 +98,7 @@ def test_uniform_tide_is_the_exact_straight_line_time():
     times = reach_times(grid, source[None], U, tide, 100.0, current_state=np.zeros(0))[0]
     exact = exact_travel_time(grid.points - source, tide, np.zeros(0), 100.0, U)
     relative = (times - exact) / exact
+    print(f"\n  rotary tide, 64²: max |ΔT|/T = {np.abs(relative).max():.2e}")
     assert np.max(np.abs(relative)) < 0.01
     assert np.min(relative) > -0.004  # each crossing is a real trajectory, to the midpoint rules' error
 
@@ -280,6 +282,7 @@ def test_steady_double_gyre_matches_shooting():
     assert np.all(np.isfinite(exact))
     times = reach_times(grid, GYRE_SOURCE[None], U, _gyre_flow(0.0), config=ReachConfig(steady=True))[0]
     relative = np.abs(_at(grid, times, GYRE_TARGETS) - exact) / exact
+    print(f"\n  steady double gyre, 128 × 64, vs shooting: max |ΔT|/T = {relative.max():.2e}")
     assert relative.max() < 0.004
 
 
@@ -296,9 +299,11 @@ def test_time_varying_double_gyre_matches_shooting_and_converges_in_the_time_ste
         for step in (80.0, 40.0, 20.0, 2.5, 0.625)
     }
     relative = np.abs(_at(grid, by_step[2.5], GYRE_TARGETS) - exact) / exact
+    print(f"\n  time-varying double gyre, 128 × 64, Δt = 2.5 s, vs shooting: max |ΔT|/T = {relative.max():.2e}")
     assert relative.max() < 0.004
     reached = np.isfinite(by_step[0.625])
     gaps = [np.max(np.abs(by_step[step] - by_step[0.625])[reached]) for step in (80.0, 40.0, 20.0, 2.5)]
+    print("  Δt (s) 80 / 40 / 20 / 2.5 against 0.625: max |ΔT| (s) = " + " / ".join(f"{g:.3f}" for g in gaps))
     assert gaps[0] > gaps[1] > gaps[2] > gaps[3]
     assert gaps[3] < 0.05  # s, over the whole grid
     # and the steady gyre is a different answer: the time dependence matters here
@@ -338,6 +343,7 @@ def test_island_in_still_water_is_tangents_and_arc():
         assert np.all(np.isinf(times[land]))
         relative = (_at(grid, times, targets) - exact) / exact
         errors.append(np.abs(relative).max())
+        print(f"\n  island in still water, {cells}², vs tangents and arc: max |ΔT|/T = {errors[-1]:.2e}")
     # land cells are closed squares, so the obstacle grows by up to ~h/2: the graph is slower, less so when finer
     assert errors[0] < 0.015 and errors[1] < errors[0]
     # the island is in the way: the straight line would be much faster for the first target
