@@ -208,9 +208,22 @@ def _cost_ratio(records: list[Any], reference_times: FloatArray, reference_costs
     return _save(fig, out / "cost_ratio.png")
 
 
+def _cells_name(record: Any) -> str:
+    """What the partition's cells are called in a title: "travel-time" for metric kind ``"reach"`` (the spatial
+    presets and the data ones), else "warped".
+    """
+    from flowcov_env import scenarios
+
+    if record.scenario in scenarios.DATA_SCENARIOS:
+        return "travel-time"
+    preset = scenarios.SCENARIOS.get(record.scenario)
+    return "travel-time" if preset is not None and preset().metric.kind == "reach" else "warped"
+
+
 def _fig2(record: Any, grid: Grid, out: Path, flow: CurrentDrawing | None = None) -> Path:
     full = record.full
     flow = flow or current_drawing(record, grid)
+    cells = _cells_name(record)
     fig = _figure(10.0, 5.0)
     for index, (labels, positions, time, current) in enumerate(
         (
@@ -223,10 +236,10 @@ def _fig2(record: Any, grid: Grid, out: Path, flow: CurrentDrawing | None = None
             ax, grid, full["density_grid"], labels, positions, show_standard=True, **flow.kwargs(time, current)
         )
         ax.set_title(
-            f"t = {time:.0f} s, {flow.describe(time, current)}\nwarped cells solid, standard Voronoi dashed",
+            f"t = {time:.0f} s, {flow.describe(time, current)}\n{cells} cells solid, standard Voronoi dashed",
             fontsize=9,
         )
-    fig.suptitle("Fig. 2: standard vs flow-warped partition of the same positions")
+    fig.suptitle(f"Fig. 2: standard vs {cells} partition of the same positions")
     return _save(fig, out / "fig2_partitions.png")
 
 
@@ -290,7 +303,7 @@ def _fig6(record: Any, grid: Grid, out: Path, flow: CurrentDrawing | None = None
     ax.plot(full["tracks"][-1][:, 0], full["tracks"][-1][:, 1], "+", color="w", ms=9, mew=1.5, zorder=7)
     ax.set_title(
         f"Fig. 6: trajectories (o start, + end), t = {record.times[-1]:.0f} s\n"
-        "warped cells solid, standard Voronoi dashed, x true centroids\n"
+        f"{_cells_name(record)} cells solid, standard Voronoi dashed, x true centroids\n"
         f"{flow.describe(float(record.times[-1]), record.current[-1])}",
         fontsize=9,
     )
