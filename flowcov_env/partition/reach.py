@@ -1107,6 +1107,7 @@ class _FlowTables:
         self.samples = np.empty((0, grid.n_cells, 2))
         self.tables = _NO_TABLES
         self.complete = np.zeros(0, dtype=bool)  # per table row: no crossing ran past the samples
+        self.built = np.zeros(0, dtype=bool)  # per table row: built from the samples held (else to build)
         self.bounds = (0.0, 0.0)  # (width, longest) of the tables' crossings, for the bucket queue
 
     def flows(self, first: int, last: int, hold: bool, passes: int) -> _Flows:
@@ -1128,7 +1129,7 @@ class _FlowTables:
         if 0 < entries <= TABLE_BUDGET_ENTRIES and (self.calls >= 2 or passes >= (1 if self.steady else 2 * rows)):
             self._table(rows)
         else:
-            self.tables, self.complete = _NO_TABLES, np.zeros(0, dtype=bool)
+            self.tables, self.complete, self.built = _NO_TABLES, np.zeros(0, dtype=bool), np.zeros(0, dtype=bool)
         width, longest = self.bounds if self.tables.shape[0] else (0.0, 0.0)
         return _Flows(self.samples[None], np.array([self.first]), 0.0, self.dt, hold, self.tables, width, longest)
 
@@ -1146,30 +1147,35 @@ class _FlowTables:
         for j in np.nonzero(~keep)[0]:
             samples[j] = _velocity(self.flow, state, points, np.array([need[j] * self.dt]))[0]
         shift = first - self.first
-        old_tables, old_complete = self.tables, self.complete
+        same_end = have.size > 0 and need[-1] == have[-1]
+        old_tables, old_complete, old_built = self.tables, self.complete, self.built
         self.first, self.samples = first, samples
-        # Table rows still in range and complete survive the move; the others are rebuilt.
+        # Table rows still in range survive the move when complete, or when the samples end where they did (a
+        # row's crossings read the samples after its own time only, up to the end); the others are rebuilt.
         if old_tables.shape[0] and not self.steady:
             rows = max(need.size - 1, 0)
             tables = np.empty((rows,) + old_tables.shape[1:])
             complete = np.zeros(rows, dtype=bool)
+            built = np.zeros(rows, dtype=bool)
             for r in range(rows):
                 source = r + shift
-                if 0 <= source < old_tables.shape[0] and old_complete[source]:
-                    tables[r], complete[r] = old_tables[source], True
-            self.tables, self.complete, self.bounds = tables, complete, (0.0, 0.0)
+                if 0 <= source < old_tables.shape[0] and old_built[source] and (old_complete[source] or same_end):
+                    tables[r], complete[r], built[r] = old_tables[source], old_complete[source], True
+            self.tables, self.complete, self.built, self.bounds = tables, complete, built, (0.0, 0.0)
 
     def _table(self, rows: int) -> None:
         if self.tables.shape[0] != rows:
             self.tables = np.empty((rows, self.graph.n_cells, self.graph.offsets.shape[0]))
             self.complete = np.zeros(rows, dtype=bool)
-        todo = np.nonzero(~self.complete)[0].astype(np.int64)
+            self.built = np.zeros(rows, dtype=bool)
+        todo = np.nonzero(~self.built)[0].astype(np.int64)
         if todo.size:
             built = np.empty((todo.size,) + self.tables.shape[1:])
             # Always over the cores: rare (once, or once per Δt), and each entry is computed alone (deterministic).
             _edge_tables(self.samples, self.first, 0.0, self.dt, self.speed, self.graph.arguments(), todo, built)
             self.tables[todo] = built
             self.complete[todo] = ~np.any(built < 0.0, axis=(1, 2))
+            self.built[todo] = True
         if todo.size or self.bounds == (0.0, 0.0):
             low, high = np.empty(rows), np.empty(rows)
             _row_bounds(self.tables, low, high)
