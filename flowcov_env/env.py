@@ -120,7 +120,9 @@ and so does an episode that cannot start finite (`reset()`).
 * `scenario`: a preset of `flowcov_env.SCENARIOS` (`default`, `still_water`, `strong_current`, `gauss_markov`,
   `zuo2016`, ...), `"dataset"` with its data (`current={"kind": "gridded", "path": ...}`, docs/data.md), or a
   `ScenarioConfig`.
-* `render_mode`: `None`, `"rgb_array"` (uint8 H×W×3) or `"human"` (a matplotlib window).
+* `render_mode`: `None`, `"rgb_array"` (uint8 H×W×3) or `"human"` (a matplotlib window). A frame shows the
+  density, the cells, the vessels and their tracks; a spatial current as arrows of w(q, t) coloured by speed
+  (cmocean's `speed` map when installed), land in solid colour.
 * `max_cycles`: control periods per episode (overrides the preset's).
 * `**overrides`: any `ScenarioConfig` field, nested sections by dict (`vessel={"thrust_max": 2.0}`,
   `waypoint={"hold": 5.0}`); unknown keys are refused.
