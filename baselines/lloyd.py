@@ -142,8 +142,8 @@ def lloyd_step(
     """One Lloyd step on (n, 2) or a batch (B, n, 2): the centroids of the cells, and H before the step.
 
     The partition is the env's (:func:`flowcov_env.partition.partition_statistics`: its kernel, or the numpy
-    reference without numba; for kind ``"reach"`` the travel-time partition as the env runs it, :func:`_partition`);
-    ``speed_bound`` bounds ‖w‖ (m/s) over the trips, as the env's does.
+    reference without numba; for kind ``"reach"`` the travel-time partition with the current's land, as the env
+    runs it); ``speed_bound`` bounds ‖w‖ (m/s) over the trips, as the env's does.
     """
     positions = np.asarray(positions, dtype=np.float64)
     if positions.ndim == 2:
@@ -292,7 +292,7 @@ def _reach_evaluate(
     t: float,
 ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
     """H(P), the unreachable mass, the masses M_i and the centroids C_i of B configurations (B, n, 2) on the
-    travel-time partition as the env runs it (:func:`_partition`, kind ``"reach"``).
+    travel-time partition as the env runs it (:func:`flowcov_env.partition.partition_statistics`, kind ``"reach"``).
     """
     batch = candidates.shape[0]
     copies = np.ascontiguousarray(np.broadcast_to(density, (batch, density.shape[-1])), dtype=np.float64)

@@ -8,8 +8,8 @@ measured at t held constant, which is exactly what the env's metric does with a 
 H_CVT for the Euclidean metric): by :func:`baselines.lloyd.refine_cost` for the warped metric, by
 :func:`baselines.lloyd.refine_reach` for the travel-time metric (kind ``"reach"``, whose centroids are as
 heuristic a target as the warped ones). The travel-time metric depends on the time through the current unless
-the current is steady (as the env decides, ``flowcov_env.core``), so H_CVT(t) is computed at each sample time
-then.
+the current is steady (:attr:`~flowcov_env.currents.CurrentField.is_steady`), so H_CVT(t) is computed at each
+sample time then.
 """
 
 from __future__ import annotations

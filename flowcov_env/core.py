@@ -44,7 +44,7 @@ from flowcov_env.observation import (
     build_observations_compiled,
 )
 from flowcov_env.partition import CellStatistics, FastPartition, Grid, MetricConfig, partition_statistics
-from flowcov_env.partition.reach import reach_partition
+from flowcov_env.partition.reach import ReachConfig, reach_partition
 from flowcov_env.scenarios import ScenarioConfig
 from flowcov_env.validation import FieldValueError
 from flowcov_env.vessel import (
@@ -125,6 +125,7 @@ class StepModel:
     region_low: FloatArray = field(init=False, repr=False)
     region_high: FloatArray = field(init=False, repr=False)
     land: NDArray[np.bool_] | None = field(init=False, repr=False, compare=False)
+    reach_config: ReachConfig | None = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         config = self.config
@@ -170,6 +171,8 @@ class StepModel:
         if use and config.metric.kind != "reach":  # the travel-time partition has its own kernels, nothing to build
             fast = FastPartition(grid, config.n_vessels, config.metric, config.current, self.speed_bound, cache=cache)
         set_(self, "fast_partition", fast)
+        reach = config.metric.reach_config(steady=config.current.is_steady) if config.metric.kind == "reach" else None
+        set_(self, "reach_config", reach)  # built once: the travel-time graph's configuration
         spatial = not config.current.is_uniform and use
         set_(self, "field_kernel", config.current.kernel_spec() if spatial else None)
 
@@ -529,7 +532,7 @@ def _reach(
         current_state,
         t,
         land=model.land,
-        config=metric.reach_config(steady=config.current.is_steady),
+        config=model.reach_config,
         parallel=bool(parallel and positions.shape[0] > 1),
     )
 
