@@ -9,8 +9,8 @@ calls it: :class:`baselines.adaptive_coverage.CoverageController`, and the Lloyd
 :func:`baselines.lloyd.best_cvt` and :func:`baselines.lloyd.refine_reach`).
 
 A point is *ashore* (:meth:`Shore.ashore`) when it is on the current's land or in a land cell of the grid (the
-closed square round a grid point on land: the travel-time partition blocks every straight start from there, so
-a vessel in it reaches nothing although it floats). The projection of a point x ashore is
+closed square round a grid point on land: the travel-time graph's coast, which a vessel there leaves only by
+the segments that cross no other land square, so a target is kept off it). The projection of a point x ashore is
 
 .. math::
 
@@ -70,13 +70,10 @@ TOUCH = 1e-9
 
 
 def land_test(current: Any) -> LandTest | None:
-    """The current's ``land(points)`` when it knows land (it has ``land`` and ``land_mask``, as the env requires
-    to take land from it, :class:`~flowcov_env.core.StepModel`), else None.
+    """The current's ``land(points)`` when it knows land (``current.has_land``, as the env takes land from it,
+    :class:`~flowcov_env.core.StepModel`), else None.
     """
-    land = getattr(current, "land", None)
-    if callable(land) and callable(getattr(current, "land_mask", None)):
-        return land
-    return None
+    return current.land if current.has_land else None
 
 
 def default_margin(grid: Any) -> float:
@@ -90,8 +87,8 @@ class Shore:
     """Where the land is, for the projection: the current's land and the grid's land cells.
 
     A point is ashore when ``land(x)`` holds or it lies in the closed square of a land cell of the grid (the
-    partition's land, :mod:`flowcov_env.partition.reach`: a vessel there has every straight start blocked and
-    reaches nothing, although it floats).
+    partition's land, :mod:`flowcov_env.partition.reach`: the graph's coast, which a vessel there leaves only by
+    the segments that cross no other land square).
 
     Attributes:
         land: the current's ``land(points (..., 2)) -> (...,) bool``.

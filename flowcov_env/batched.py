@@ -21,7 +21,8 @@ Rows are copies, columns the agents in ``possible_agents`` order. ``rewards`` ar
 float32 with ``reward_dtype=np.float32`` (cast once from the float64 physics); ``terminated`` and
 ``truncated`` (B, n) bool (episodes only end by truncation: at ``max_cycles``, or a numerical failure
 with ``on_numerical_failure="truncate"``). ``infos`` is a dict of arrays: ``coverage_cost`` and
-``normalized_cost`` (H and H/H_ref, (B,)), ``cell_cost``, ``cell_mass`` (B, n), ``position``,
+``normalized_cost`` (H and H/H_ref, (B,)), ``unreached_mass`` and ``unreached_cost`` (B,: the mass no vessel
+reaches through the flow and what it adds to H, travel-time metric), ``cell_cost``, ``cell_mass`` (B, n), ``position``,
 ``centroid``, ``waypoint`` (B, n, 2) m, ``numerical_failure`` (B,), all of the step's states (before any
 reset), ``done`` (B,): the copies whose episode ended at this step, and on every step
 ``final_observation`` (B, n, obs_dim) and ``final_state`` (B, state_dim): the observation and the global

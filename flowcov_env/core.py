@@ -103,8 +103,9 @@ class StepModel:
         config: the scenario.
         use_kernels: run the compiled kernels (default: when numba is available).
 
-    ``land`` is the grid's land mask (C,) bool, from a current that knows land (one with ``land_mask``, e.g.
-    :class:`~flowcov_env.currents.Island`, :class:`~flowcov_env.gridded.GriddedCurrent`), None without land.
+    ``land`` is the grid's land mask (C,) bool, from a current that knows land (``current.has_land``, e.g.
+    :class:`~flowcov_env.currents.Island`, :class:`~flowcov_env.gridded.GriddedCurrent`), None when no grid point
+    is land. The vessels' land is the current's own (:func:`on_land`), whatever the grid holds.
     """
 
     config: ScenarioConfig
@@ -138,7 +139,7 @@ class StepModel:
         points.setflags(write=False)
         set_(self, "grid_points", points)
         land = None
-        if callable(getattr(config.current, "land_mask", None)) and callable(getattr(config.current, "land", None)):
+        if config.current.has_land:
             land = np.asarray(config.current.land_mask(grid), dtype=np.bool_).reshape(grid.n_cells)
             land = np.ascontiguousarray(land) if land.any() else None
             if land is not None:
@@ -257,7 +258,7 @@ def _draw(model: StepModel, rng: np.random.Generator) -> EpisodeStart:
     config, n = model.config, model.config.n_vessels
     x_min, x_max, y_min, y_max = config.region
     positions = rng.uniform([x_min, y_min], [x_max, y_max], size=(n, 2))
-    if model.land is not None:
+    if config.current.has_land:
         for _ in range(START_REDRAWS):
             ashore = np.flatnonzero(on_land(model, positions))
             if ashore.size == 0:
@@ -442,9 +443,10 @@ def _integrate_numpy(model, eta, nu, coefficients, tau, setpoint, current_state,
 
 def on_land(model: StepModel, positions: FloatArray) -> NDArray[np.bool_]:
     """Whether each position (…, 2) m is on the current's land (``current.land``), the shape of
-    ``positions[..., 0]``; all False for a scenario without land.
+    ``positions[..., 0]``; all False for a scenario without land. The current's land, not the grid's: an island
+    smaller than a grid cell holds no grid point and is still land for the vessels.
     """
-    if model.land is None:
+    if not model.config.current.has_land:
         return np.zeros(positions.shape[:-1], dtype=np.bool_)
     return np.asarray(model.config.current.land(positions), dtype=np.bool_)
 
@@ -490,8 +492,8 @@ def partition(
     """Labels, masses, centroids, cell costs of B copies (positions (B, n, 2) m, density (B, C), t (B,)).
 
     Metric kind ``"reach"`` runs the travel-time partition (:func:`flowcov_env.partition.reach.reach_partition`)
-    through the current, uniform or spatial: there points no vessel reaches (a current stronger than U upstream)
-    are legitimate, label −1, their mass in ``unreachable_mass``, and H covers the reachable points only. Land
+    through the current, uniform or spatial: there points no vessel reaches (water the land cuts off) are
+    legitimate, label −1, their mass in ``unreachable_mass``, at the saturated cost in ``unreached_cost``. Land
     (``model.land``) is never entered: label −1 and (the density being zero there) no mass. The other metrics
     ignore the land in their costs; its zero density keeps it out of every cell's mass and H.
 
@@ -802,10 +804,4 @@ def waypoint_setpoints(model: StepModel, eta: FloatArray, targets: FloatArray, c
 
 def unbatched(stats: CellStatistics, index: int = 0) -> CellStatistics:
     """Copy ``index`` of batched statistics (views)."""
-    return CellStatistics(
-        labels=stats.labels[index],
-        masses=stats.masses[index],
-        centroids=stats.centroids[index],
-        cell_costs=stats.cell_costs[index],
-        unreachable_mass=stats.unreachable_mass[index],
-    )
+    return stats.take(index)

@@ -129,6 +129,22 @@ class CurrentField(ABC):
         """
         return None
 
+    @property
+    def has_land(self) -> bool:
+        """Whether the current knows land (:meth:`land`); False by default: open sea everywhere."""
+        return False
+
+    def land(self, points: FloatArray) -> NDArray[np.bool_]:
+        """True where ``points`` (…, 2) m are land, the shape of ``points[..., 0]``; all False by default."""
+        return np.zeros(np.shape(points)[:-1], dtype=np.bool_)
+
+    def land_mask(self, grid_points: FloatArray | object) -> NDArray[np.bool_]:
+        """The land cells of a partition grid: :meth:`land` at its points ((C, 2) m, or anything with a
+        ``points`` attribute, a :class:`~flowcov_env.partition.cells.Grid`), (C,) bool.
+        """
+        points = getattr(grid_points, "points", grid_points)
+        return np.ascontiguousarray(self.land(np.asarray(points, dtype=np.float64)))
+
     def velocity(self, state: FloatArray, points: FloatArray, t: FloatArray | float) -> FloatArray:
         """The current w at ``points`` (``(*batch, P, 2)``, m) and time ``t``: m/s, the shape of ``points``."""
         w = self.uniform_velocity(state, t)
@@ -945,17 +961,15 @@ class Island(SpatialCurrentField):
         code, parameters = spec
         return FIELD_ISLAND, np.array([*self.centre, self.radius, float(code), *parameters])
 
+    @property
+    def has_land(self) -> bool:
+        """True: the island."""
+        return True
+
     def land(self, points: FloatArray) -> NDArray[np.bool_]:
         """True where ``points`` (…, 2) m are on the island (‖q − c‖ ≤ R), the shape of ``points[..., 0]``."""
         points = np.asarray(points, dtype=np.float64)
         return np.hypot(points[..., 0] - self.centre[0], points[..., 1] - self.centre[1]) <= self.radius
-
-    def land_mask(self, grid_points: FloatArray | object) -> NDArray[np.bool_]:
-        """The land cells of a partition grid: :meth:`land` at its points ((C, 2) m, or anything with a
-        ``points`` attribute, a :class:`~flowcov_env.partition.cells.Grid`), (C,) bool.
-        """
-        points = getattr(grid_points, "points", grid_points)
-        return np.ascontiguousarray(self.land(np.asarray(points, dtype=np.float64)))
 
     def velocity(self, state: FloatArray, points: FloatArray, t: FloatArray | float) -> FloatArray:
         w = np.asarray(self.flow.velocity(state, np.asarray(points, dtype=np.float64), t))

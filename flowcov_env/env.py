@@ -82,7 +82,8 @@ With H_ref = M_Q·|Q|/n (M_Q = ∫_Q φ, |Q| the area; a centroidal Voronoi conf
 has H ≈ 0.16·H_ref), every vessel gets, by `reward`:
 * `"team"` (default): -H(P)/H_ref, the same for all;
 * `"improvement"`: (H(t-1) - H(t))/H_ref, the same for all;
-* `"local"`: -n·H_i/H_ref with H_i the vessel's own cell cost (the mean over vessels is the team reward);
+* `"local"`: -n·H_i/H_ref with H_i the vessel's own cell cost plus an n-th of the unreached points' cost
+  (below; the mean over vessels is the team reward);
 * `"difference"`: (H_{-i} - H)/H_ref, vessel i's marginal contribution (H_{-i} the cost of the fleet without
   it, n more partitions per step): it changes with vessel i's action exactly as -H does, while most of the
   other vessels' noise cancels; a credit-assignment aid for learners, > 0 for every vessel.
@@ -92,6 +93,12 @@ A vessel outside Q also loses `boundary_penalty`·d/√(|Q|/n) per step, d its d
 end of the hold (one partition per step; the sum over an episode is then a Riemann sum of ∫H dt at the
 hold's spacing). `infos[a]["coverage_cost"]` is H and `infos[a]["normalized_cost"]` H/H_ref; the ranges
 each preset's rewards take are measured in `docs/model.md` ("Reward ranges").
+
+With the travel-time metric (`metric={"kind": "reach"}`) a point's cost is f = (U·min(T, T_sat))², saturating at
+U·T_sat = 4 diameters of Q, and a point no vessel reaches (water that land cuts off from every vessel) costs
+(U·T_sat)²: H is monotone, so reaching less never pays. `infos[a]["unreached_mass"]` is the mass no vessel
+reaches and `infos[a]["unreached_cost"]` its part of H. A current whose peak over Q is not below U is refused
+(the travel time is not defined against it).
 
 ## Land
 A current that knows land (`Island`, a `GriddedCurrent` from data) makes it an obstacle: no density mass there,
@@ -149,7 +156,7 @@ from flowcov_env import core
 from flowcov_env.core import DIVERGENCE_FACTOR, StepModel
 from flowcov_env.density import mixture_density
 from flowcov_env.observation import ObservationLayout, ObservationScales, StateLayout
-from flowcov_env.partition import CellStatistics, Grid
+from flowcov_env.partition import CellStatistics, Grid, require_at_sea
 from flowcov_env.scenarios import ScenarioConfig, make_scenario
 from flowcov_env.simulation import (
     InputTypeError,
@@ -397,6 +404,7 @@ class FlowCoverageEnv(ParallelEnv):
         if positions is None:
             return core.unbatched(simulation.stats)
         positions = validate_points(positions, "positions", count=self.config.n_vessels)
+        require_at_sea(self.config.current, positions)
         return core.unbatched(simulation.partition(positions[None]))
 
     @property
@@ -457,6 +465,7 @@ class FlowCoverageEnv(ParallelEnv):
         cell_costs, masses = arrays["cell_cost"][0].tolist(), arrays["cell_mass"][0].tolist()
         positions, centroids, waypoints = arrays["position"][0], arrays["centroid"][0].copy(), arrays["waypoint"][0]
         on_land = arrays["on_land"][0].tolist()
+        unreached_mass, unreached_cost = float(arrays["unreached_mass"][0]), float(arrays["unreached_cost"][0])
         return {
             agent: {
                 "coverage_cost": cost,
@@ -468,6 +477,8 @@ class FlowCoverageEnv(ParallelEnv):
                 "waypoint": waypoints[i],
                 "numerical_failure": numerical_failure,
                 "on_land": on_land[i],
+                "unreached_mass": unreached_mass,
+                "unreached_cost": unreached_cost,
             }
             for i, agent in enumerate(self.possible_agents)
         }

@@ -35,6 +35,7 @@ if TYPE_CHECKING:
     from matplotlib.colors import Colormap
     from matplotlib.quiver import Quiver
 
+    from flowcov_env.currents import CurrentField
     from flowcov_env.env import FlowCoverageEnv
 
 FloatArray = NDArray[np.float64]
@@ -113,7 +114,7 @@ def arrow_lattice(
 
 
 def land_image(
-    grid: Grid, current: object = None, factor: int = 1, land: NDArray[np.bool_] | None = None
+    grid: Grid, current: CurrentField, factor: int = 1, land: NDArray[np.bool_] | None = None
 ) -> NDArray[np.bool_] | None:
     """Land on a raster ``factor`` times finer than ``grid`` ((factor·cells_y, factor·cells_x) bool, rows from
     y_min up), or None where the grid has none.
@@ -122,15 +123,15 @@ def land_image(
     current's ``land_mask(grid)``; the raster is the current's ``land(points)`` at its pixels' centres when the
     current has one (a coast finer than the grid's), else the grid mask repeated.
     """
-    if land is None and callable(getattr(current, "land_mask", None)):
-        land = np.asarray(current.land_mask(grid), dtype=np.bool_)  # type: ignore[attr-defined]
-    if land is None or not np.any(land):
-        return None
-    rows, cols = grid.cells_y * factor, grid.cells_x * factor
-    test = getattr(current, "land", None)
-    if not callable(test):
+    if land is None and current.has_land:
+        land = np.asarray(current.land_mask(grid), dtype=np.bool_)
+    if not current.has_land:
+        if land is None or not np.any(land):
+            return None
         image = np.asarray(land, dtype=np.bool_).reshape(grid.cells_y, grid.cells_x)
         return np.repeat(np.repeat(image, factor, axis=0), factor, axis=1)
+    rows, cols = grid.cells_y * factor, grid.cells_x * factor
+    test = current.land
     x_min, x_max, y_min, y_max = grid.region
     xs = x_min + (np.arange(cols) + 0.5) * (x_max - x_min) / cols
     ys = y_min + (np.arange(rows) + 0.5) * (y_max - y_min) / rows

@@ -35,6 +35,7 @@ from dataclasses import dataclass, field
 from typing import Any, Literal
 
 import numpy as np
+from numpy.typing import NDArray
 
 from flowcov_env.currents import (
     ZUO2016_CURRENT,
@@ -346,20 +347,48 @@ class ScenarioConfig:
         return speed
 
     def _check_reach_metric(self) -> None:
-        """Refuse a travel-time metric speed U above the hull's top speed; warn when the current's peak beats U.
+        """Refuse a travel-time metric speed U above the hull's top speed, or one the current beats over Q.
 
-        A current faster than U somewhere is legitimate for kind ``"reach"`` (the points upstream of it are
-        unreachable, their mass left out of H), but the vessels can then not hold station everywhere.
+        Where ‖w‖ ≥ U the set a vessel reaches is a cone downstream and the least time to the points near its edge
+        is not a shortest path the graph can hold (no stencil direction keeps a positive ground speed there), so
+        such a current is refused: its peak over Q during the episode and the longest trip must be below U. The
+        bound ``max_speed`` decides when it is below U; else w is sampled over Q (``SPATIAL_CHECK_POINTS``² points
+        at 65 times).
         """
         speed = self._require_hull_speed()
-        peak = self.current.max_speed(self.episode_duration)
-        if peak >= speed:
-            warnings.warn(
-                f"{self._field_label}the current's peak speed {peak:.3g} m/s is not below metric.speed U = {speed} "
-                "m/s: the travel-time partition leaves the points no vessel reaches out of H",
-                UserWarning,
-                stacklevel=_outside_caller(),
+        x_min, x_max, y_min, y_max = self.region
+        horizon = self.episode_duration + math.hypot(x_max - x_min, y_max - y_min) / speed
+        with np.errstate(over="ignore", invalid="ignore"):
+            peak = float(self.current.max_speed(horizon))
+        where = ""
+        if not peak < speed and not self.current.is_uniform:
+            peak, point, time = self._sampled_peak(horizon)
+            where = f" (at ({point[0]:.6g}, {point[1]:.6g}) m, t = {time:.6g} s)"
+        if not peak < speed:
+            raise FieldValueError(
+                f"{self._field_label}metric.speed U = {speed!r} m/s does not beat the current, whose peak over Q is "
+                f"{peak:.6g} m/s{where} within the episode and the longest trip ({horizon:.6g} s): the travel-time "
+                "metric needs ‖w‖ < U over Q (raise metric.speed up to the hull's top speed, or weaken the current)",
+                "metric.speed",
             )
+
+    def _sampled_peak(self, horizon: float) -> tuple[float, NDArray[np.float64], float]:
+        """The current's largest speed over Q sampled on ``SPATIAL_CHECK_POINTS``² points at 65 times in
+        [0, ``horizon``] s: (m/s, where (2,) m, when s).
+        """
+        x_min, x_max, y_min, y_max = self.region
+        xs = np.linspace(x_min, x_max, SPATIAL_CHECK_POINTS)
+        ys = np.linspace(y_min, y_max, SPATIAL_CHECK_POINTS)
+        points = np.stack(np.meshgrid(xs, ys), axis=-1).reshape(-1, 2)
+        state = self.current.initial_state(np.random.default_rng(0))
+        best, where, when = -1.0, points[0], 0.0
+        with np.errstate(all="ignore"):
+            for t in np.linspace(0.0, horizon, 65) if math.isfinite(horizon) else [0.0]:
+                speed = np.hypot(*np.moveaxis(np.asarray(self.current.velocity(state, points, float(t))), -1, 0))
+                k = int(np.nanargmax(speed)) if np.isfinite(speed).any() else 0
+                if not np.isfinite(speed[k]) or speed[k] > best:
+                    best, where, when = float(speed[k]), points[k], float(t)
+        return best, where, when
 
     def _check_warped_metric(self) -> float:
         """Refuse a metric speed U the hull cannot make or the current beats; warn when ‖w‖ > 0.9·U.
@@ -678,8 +707,8 @@ def _dataset(**overrides: Any) -> ScenarioConfig:
     of the hourly spacing of ocean-model output; set ``metric.time_step`` for finer data), 3600 decisions
     (1 h of tide: the data's time axis must cover it from ``start``), a 64² grid, velocity set-points up to
     3.5 m/s and 0.2 rad/s tracked at 0.3/s, and waypoints of up to ±300 m per axis held 30 s, approached at
-    0.01/s up to 3 m/s and reached within 30 m. A current whose peak beats U only warns (the points upstream
-    of every vessel are left out of H).
+    0.01/s up to 3 m/s and reached within 30 m. A current whose peak over Q is not below U is refused (raise
+    ``metric.speed`` up to the hull's top speed, or crop the data to calmer water).
     """
     label = "scenario 'dataset': "
     current = overrides.get("current")

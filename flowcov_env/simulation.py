@@ -233,7 +233,7 @@ class Simulation:
             parallel=self.parallel,
         )
         self._check_start(copies, stats.total_cost)
-        fields = ("labels", "masses", "centroids", "cell_costs", "unreachable_mass")
+        fields = CellStatistics.field_names()
         merged = {name: getattr(self.stats, name).copy() for name in fields}
         for name in fields:
             merged[name][copies] = getattr(stats, name)
@@ -348,9 +348,9 @@ class Simulation:
         except FloatingPointError as error:  # the partition failed numerically: refuse the step, change nothing
             raise SimulationError(f"{error}; the env state was not changed") from error
         cost = stats.total_cost
-        rewards = core.rewards(
-            model, cost, self.previous_cost, stats.cell_costs, positions, self.cost_reference, without
-        )
+        # the unreached points' cost is shared: the local rewards still sum to the team's
+        shares = stats.cell_costs + stats.unreached_cost[:, None] / config.n_vessels
+        rewards = core.rewards(model, cost, self.previous_cost, shares, positions, self.cost_reference, without)
         if not np.isfinite(rewards).all():
             raise SimulationError(self._non_finite_message(rewards, cost, time, cycle))
         self.eta, self.nu, self.last_tau, self.effort = eta, nu, tau_mean, effort
@@ -482,7 +482,8 @@ class Simulation:
         )
 
     def infos(self, failed: NDArray[np.bool_]) -> dict[str, FloatArray]:
-        """The step's information as arrays: costs (H and H/H_ref (B,), H_i, M_i (B, n)), positions,
+        """The step's information as arrays: costs (H and H/H_ref (B,), H_i, M_i (B, n)), the mass no vessel
+        reaches and its part of H (``unreached_mass``, ``unreached_cost`` (B,), travel-time metric only), positions,
         centroids and waypoints (B, n, 2) m, which copies failed, and which vessels the last step stopped at the
         coast (``on_land`` (B, n), :meth:`step`).
         """
@@ -492,6 +493,8 @@ class Simulation:
             "normalized_cost": stats.total_cost / self.cost_reference,
             "cell_cost": stats.cell_costs,
             "cell_mass": stats.masses,
+            "unreached_mass": stats.unreachable_mass,
+            "unreached_cost": stats.unreached_cost,
             "position": self.eta[..., :2].copy(),
             "centroid": stats.centroids,
             "waypoint": self.targets.copy(),

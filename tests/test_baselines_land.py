@@ -73,7 +73,8 @@ def test_a_point_in_a_land_cell_is_ashore_and_is_moved_out_of_it():
     density = np.ones((1, grid.n_cells))
     metric = MetricConfig(kind="reach", speed=1.0)
     stuck = partition_statistics(grid, afloat[None, :1], density, metric, island, np.zeros((1, 0)), 0.0)
-    assert stuck.masses[0, 0] == 0.0  # a vessel there reaches nothing: why such points count as land
+    # a vessel afloat there still owns the water it reaches (it once reached nothing: H = 0 beside the coast)
+    assert stuck.masses[0, 0] == density.sum() * grid.cell_area - stuck.unreachable_mass[0] > 0.0
     out = project_to_water(afloat, shore)
     assert not shore.ashore(out).any()
     assert np.all(np.linalg.norm(out - afloat, axis=-1) < 2 * h)

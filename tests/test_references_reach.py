@@ -35,24 +35,23 @@ def test_refine_reach_never_increases_h_and_keeps_the_vessels_at_sea(name):
     grid = Grid(REGION, 24, 24)
     current = config.current
     density = _density(grid)
-    land = getattr(current, "land", None)
-    if land is not None:
+    if current.has_land:
         density = np.where(current.land(grid.points), 0.0, density)
     rng = np.random.default_rng(1)
     starts = [rng.uniform(8.0, 52.0, (4, 2)) for _ in range(2)]
     cvt = best_cvt(density, grid, 4, config.metric, current, np.zeros(0), restarts=2, iterations=15, seed=0)
     starts.append(cvt.positions)
     for start in starts:
-        if land is not None:
-            start = np.where(land(start)[:, None], start + [0.0, 12.0], start)  # at sea
+        if current.has_land:
+            start = np.where(current.land(start)[:, None], start + [0.0, 12.0], start)  # at sea
         before = _cost(start, density, grid, config.metric, current)
         positions, refined = refine_reach(
             start, density, grid, config.metric, current, np.zeros(0), max_evaluations=120
         )
         assert refined <= before
         assert refined == pytest.approx(_cost(positions, density, grid, config.metric, current), rel=1e-12)
-        if land is not None:
-            assert not land(positions).any()
+        if current.has_land:
+            assert not current.land(positions).any()
     assert refined <= cvt.cost  # from the best CVT too
 
 

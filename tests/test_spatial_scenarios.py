@@ -13,6 +13,7 @@ from pettingzoo.test import max_cycles_test, parallel_api_test, parallel_seed_te
 import flowcov_env
 from flowcov_env import BatchedFlowCoverageEnv, make_scenario, parallel_env
 from flowcov_env.currents import DoubleGyre, LambOseenVortex
+from flowcov_env.validation import FieldValueError
 
 SPATIAL = ["double_gyre", "vortex"]
 FAST = {"grid_cells": 16, "max_cycles": 40}
@@ -79,19 +80,17 @@ def test_batched_step(scenario):
         assert np.all(np.isfinite(out[0])) and np.all(np.isfinite(out[1]))
 
 
-def test_reach_leaves_unreachable_points_out_of_h():
-    """A current stronger than U: the points upstream of every vessel are unreachable, not an error."""
-    with pytest.warns(UserWarning, match="not below metric.speed"):
-        env = parallel_env(
+def test_reach_refuses_a_current_stronger_than_u():
+    """A current stronger than U: the travel time is not defined upstream, so the scenario is refused (it once only
+    warned, and the unreached points left H, a fleet hiding downstream paying H = 0).
+    """
+    with pytest.raises(FieldValueError, match=r"metric\.speed U = 1\.0 m/s does not beat the current"):
+        parallel_env(
             scenario="default",
             grid_cells=16,
             current={"kind": "constant", "velocity_xy": (1.2, 0.0)},
             metric={"kind": "reach", "speed": 1.0},
         )
-    env.reset(seed=0)
-    stats = env.partition_statistics(np.full((env.config.n_vessels, 2), 30.0))
-    assert np.any(stats.labels < 0) and stats.unreachable_mass > 0
-    assert np.isfinite(stats.total_cost)
 
 
 def test_override_to_a_spatial_current():

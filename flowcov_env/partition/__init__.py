@@ -14,12 +14,13 @@ otherwise, with the same labels and costs to rounding (tested). Beside it, in th
 """
 
 from flowcov_env.partition.cells import CellStatistics, Grid, assign_cells, cell_statistics
-from flowcov_env.partition.fast import FastPartition, partition_statistics
+from flowcov_env.partition.fast import FastPartition, partition_statistics, require_at_sea
 from flowcov_env.partition.metric import MetricConfig, travel_cost, travel_time, warped_travel_time
 from flowcov_env.partition.reach import GridFlow, ReachConfig, reach_partition, reach_times
 
 __all__ = [
     "partition_statistics",
+    "require_at_sea",
     "CellStatistics",
     "Grid",
     "FastPartition",

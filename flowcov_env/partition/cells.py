@@ -9,7 +9,7 @@ H(P) = Σ_i ∫_{W_i} f(p_i, q) φ(q) dq is (4). All functions take any leading 
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
 from numpy.typing import NDArray
@@ -70,6 +70,9 @@ class CellStatistics:
         centroids: (*batch, n, 2) C_i = ∫_{W_i} q φ dq / M_i in m; a vessel with an empty cell gets its own position.
         cell_costs: (*batch, n) H_i = ∫_{W_i} f(p_i, q) φ dq.
         unreachable_mass: (*batch,) ∫ φ over points no vessel can reach.
+        unreached_cost: (*batch,) what those points add to H: their mass at the saturated cost of the travel-time
+            metric (docs/model.md §4, "Unreached points"); 0 for the other metrics, where a validated scenario
+            reaches every point. None: zeros.
     """
 
     labels: IntArray
@@ -77,11 +80,25 @@ class CellStatistics:
     centroids: FloatArray
     cell_costs: FloatArray
     unreachable_mass: FloatArray
+    unreached_cost: FloatArray = None  # type: ignore[assignment]  # filled in __post_init__
+
+    def __post_init__(self) -> None:
+        if self.unreached_cost is None:
+            object.__setattr__(self, "unreached_cost", np.zeros(np.shape(self.unreachable_mass)))
 
     @property
     def total_cost(self) -> FloatArray:
-        """H(P) = Σ_i H_i, (*batch,)."""
-        return self.cell_costs.sum(axis=-1)
+        """H(P) = Σ_i H_i + the unreached points' cost, (*batch,)."""
+        return self.cell_costs.sum(axis=-1) + self.unreached_cost
+
+    @staticmethod
+    def field_names() -> tuple[str, ...]:
+        """The array fields, in order (for stacking, indexing and merging copies)."""
+        return tuple(f.name for f in fields(CellStatistics))
+
+    def take(self, index: int | slice | NDArray[np.int64]) -> CellStatistics:
+        """The copies ``index`` of batched statistics (views where numpy gives them)."""
+        return CellStatistics(**{name: getattr(self, name)[index] for name in self.field_names()})
 
 
 def assign_cells(costs: FloatArray) -> tuple[IntArray, FloatArray]:

@@ -36,6 +36,7 @@ __all__ = [
     "default_tile_cells",
     "FastPartition",
     "partition_statistics",
+    "require_at_sea",
     "PANEL_TOLERANCE",
 ]
 
@@ -431,7 +432,7 @@ class FastPartition:
         """Copies the kernel could not finish: a longer panel table, else the numpy reference (which solves
         the exact travel time by bracketing where the fixed point does not provably contract).
         """
-        fields = ("labels", "masses", "centroids", "cell_costs", "unreachable_mass")
+        fields = CellStatistics.field_names()
         out_of_table = failed[(status[failed] & kernels.STATUS_OUT_OF_TABLE) != 0]
         if out_of_table.size and self.warped:
             n_panels = self.n_panels
@@ -507,6 +508,24 @@ def _merge(tables: _Tables, finer: _Tables, rows: NDArray[np.int64]) -> _Tables:
     return _Tables(**out)
 
 
+def require_at_sea(current: CurrentField, positions: FloatArray, name: str = "positions") -> None:
+    """Refuse (ValueError naming the copy and vessel) vessel ``positions`` (…, n, 2) m on the current's land.
+
+    A vessel on land reaches nothing; the env never puts one there (starts at sea, stopped at the coast), so a
+    position on land asked of the partition is a caller's error, not a free cell.
+    """
+    if not current.has_land:
+        return
+    ashore = np.asarray(current.land(positions), dtype=np.bool_)
+    if ashore.any():
+        index = tuple(int(i) for i in np.argwhere(ashore)[0])
+        x, y = np.asarray(positions)[index]
+        raise ValueError(
+            f"{name}[{', '.join(map(str, index))}] = ({x:.6g}, {y:.6g}) m is on the current's land "
+            f"({int(ashore.sum())} position(s) in all): the partition takes vessels at sea"
+        )
+
+
 def partition_statistics(
     grid: Grid,
     positions: FloatArray,
@@ -548,8 +567,8 @@ def partition_statistics(
     if metric.kind == "reach":  # the travel time through the flow: its own search, with the current's land
         from flowcov_env.partition.reach import reach_partition
 
-        land_mask = getattr(current, "land_mask", None)
-        land = np.asarray(land_mask(grid), dtype=np.bool_).reshape(grid.n_cells) if callable(land_mask) else None
+        require_at_sea(current, positions)
+        land = np.asarray(current.land_mask(grid), dtype=np.bool_).reshape(grid.n_cells) if current.has_land else None
         return reach_partition(
             grid,
             positions,
@@ -585,9 +604,4 @@ def _reference(grid, positions, density, metric, current, current_state, t):
         )
         for b in range(positions.shape[0])
     ]
-    return CellStatistics(
-        *(
-            np.stack([getattr(p, f) for p in parts])
-            for f in ("labels", "masses", "centroids", "cell_costs", "unreachable_mass")
-        )
-    )
+    return CellStatistics(*(np.stack([getattr(p, f) for p in parts]) for f in CellStatistics.field_names()))

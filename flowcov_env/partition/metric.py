@@ -51,10 +51,10 @@ class MetricConfig:
 
     Attributes:
         kind: ``"euclidean"`` (f = ‖q − p‖², (5)), ``"warped"`` (f = c′², c′ = U·T, (8)–(10), a uniform current)
-            or ``"reach"`` (f = (U·T)² with T the least travel time through the flow on the grid graph, any current,
-            uniform or spatial: :mod:`flowcov_env.partition.reach`). With ``"reach"`` points no vessel reaches (a
-            current stronger than U upstream) are legitimate: they have label −1, their mass stays in
-            ``CellStatistics.unreachable_mass`` and H covers the reachable points only.
+            or ``"reach"`` (f = (U·min(T, T_sat))² with T the least travel time through the flow on the grid
+            graph, any current below U over Q, uniform or spatial: :mod:`flowcov_env.partition.reach`). With
+            ``"reach"`` points no vessel reaches (water land cuts off) have label −1, their mass in
+            ``CellStatistics.unreachable_mass``, and cost the saturated (U·T_sat)² (``unreached_cost``, part of H).
         speed: U, the through-water speed the metric assumes, m/s (> 0; must beat the current for ``"warped"``).
         travel_time: ``"exact"`` (the root of U·T = ‖d − D(T)‖ over the trip's actual current) or
             ``"frozen"`` (the current held at its value when the vessel decides); the same for a steady current.

@@ -54,10 +54,18 @@ The method is a shortest path on the grid graph:
   multi-source pass labels every node with the first vessel to arrive (the partition needs only the least time
   and its owner); :func:`reach_times` runs one pass per vessel instead.
 
-A vessel whose seeds are all land or blocked reaches nothing (an empty cell). Where the current beats U the
-reachable set is a cone downstream, and the graph reaches it only up to its last stencil direction inside it.
-Points no vessel reaches get label −1 and their mass goes to ``unreachable_mass``. Without numba the kernels run
-as plain Python (slow).
+* **A vessel beside the coast.** A source within half a cell of a land node lies in that node's square: the
+  squares that hold the source do not block its own segments, so a vessel at sea always leaves; and one whose
+  segments are all blocked (an inlet narrower than the grid) seeds the nearest water node. A vessel at sea
+  therefore owns the water it reaches wherever the nodes and the squares fall (tested). Positions on the
+  current's land are refused by the public entries (:func:`flowcov_env.partition.require_at_sea`).
+* **Saturation.** The cost is f = (U·min(T, T_sat))² with U·T_sat = ``SATURATION_DIAMETERS`` diameters of Q
+  (:func:`saturation_distance`); a point no vessel reaches (water that land cuts off from every vessel) gets
+  label −1, its mass in ``unreachable_mass`` and the saturated cost in ``unreached_cost``, part of H. So H is
+  finite and monotone: removing a vessel never lowers it, nor does reaching less (tested). Scenarios refuse a
+  current whose peak over Q is not below U (the reachable set would be a cone whose edge the graph cannot hold).
+
+Without numba the kernels run as plain Python (slow).
 """
 
 from __future__ import annotations
@@ -86,6 +94,8 @@ __all__ = [
     "stencil_offsets",
     "reach_times",
     "reach_partition",
+    "saturation_distance",
+    "SATURATION_DIAMETERS",
 ]
 
 #: Widening of the land cells' squares in the segment test (cell units): a segment that only touches a land
@@ -100,6 +110,10 @@ MAX_CROSSING_STEPS = 256
 
 #: Most entries of the edge crossing tables one kept current gets (8 bytes each: 128 MiB; past it, no tables).
 TABLE_BUDGET_ENTRIES = 1 << 24
+
+#: The travel-time cost saturates at U·T_sat = this many diameters of Q (:func:`saturation_distance`): the cost of a
+#: point no vessel reaches, and of one reached later than T_sat.
+SATURATION_DIAMETERS = 4.0
 
 #: Bytes of current samples held at once by :func:`reach_partition` (copies are processed in chunks under it).
 SAMPLE_BUDGET_BYTES = 1 << 28
@@ -270,8 +284,9 @@ def reach_partition(
 
     One multi-source Dijkstra pass per copy labels every grid point with the vessel that arrives first (least
     T through the flow, module docstring); masses, centroids and cell costs are the sums of
-    :func:`flowcov_env.partition.cell_statistics` over that labelling, and points no vessel reaches have label
-    −1 with their mass in ``unreachable_mass``.
+    :func:`flowcov_env.partition.cell_statistics` over that labelling with the saturated cost (U·min(T, T_sat))²,
+    and points no vessel reaches have label −1, their mass in ``unreachable_mass`` and their saturated cost in
+    ``unreached_cost`` (module docstring, "Saturation").
 
     A current (a :class:`~flowcov_env.currents.CurrentField`) without a state is sampled once per grid and time
     step, and its edge crossing times are tabled from its second call on (module docstring, "Reuse"): an env's
@@ -487,15 +502,22 @@ def _blocked_edges(land, nx, ny, offsets, pointer, touched):
 
 
 @njit(inline="always")
-def _segment_clear(x0, y0, x1, y1, land, nx, ny):
-    """Whether the segment (cell units) touches no land cell's closed square."""
+def _segment_clear(x0, y0, x1, y1, land, nx, ny, leave_start=False):
+    """Whether the segment (cell units) touches no land cell's closed square; with ``leave_start`` the squares
+    that hold the start (x0, y0) are not counted.
+    """
     a_lo = max(0, int(math.floor(min(x0, x1))) - 1)
     a_hi = min(nx - 1, int(math.ceil(max(x0, x1))) + 1)
     b_lo = max(0, int(math.floor(min(y0, y1))) - 1)
     b_hi = min(ny - 1, int(math.ceil(max(y0, y1))) + 1)
+    half = 0.5 + TOUCH_MARGIN
     for b in range(b_lo, b_hi + 1):
         for a in range(a_lo, a_hi + 1):
-            if land[b * nx + a] and _segment_meets_square(x0, y0, x1, y1, a, b, 0.5 + TOUCH_MARGIN):
+            if not land[b * nx + a]:
+                continue
+            if leave_start and abs(x0 - a) <= half and abs(y0 - b) <= half:
+                continue
+            if _segment_meets_square(x0, y0, x1, y1, a, b, half):
                 return False
     return True
 
@@ -780,6 +802,28 @@ def _dequeue(times, width, head, later, earlier, heap, where, size, cursor):
     return u, size - 1, cursor
 
 
+@njit(inline="always")
+def _seed(samples, first, origin, dt, hold, k0, a0, px, py, ix, iy, graph, u2, times, owner, source):
+    """Seed node (ix, iy) from a source at (px, py) (cell units) by the straight segment, timed as an edge leaving
+    at the departure (k0, a0): (1, τ) when the crossing runs past the samples, else (0, τ), τ = +inf where the
+    track cannot be held. The node takes τ and ``source`` when τ beats its label.
+    """
+    nx, ny, origin_x, origin_y, hx, hy = graph[:6]
+    dx, dy = (ix - px) * hx, (iy - py) * hy
+    distance = math.sqrt(dx * dx + dy * dy)
+    tau = 0.0
+    if distance > 0.0:
+        tau = _edge_time(samples, first, origin, dt, hold, k0, a0, 0.5 * (px + ix), 0.5 * (py + iy), nx, ny,
+                         dx / distance, dy / distance, u2, distance)  # fmt: skip
+        if tau < 0.0:
+            return 1, tau
+    c = iy * nx + ix
+    if tau < times[c]:
+        times[c] = tau
+        owner[c] = source
+    return 0, tau
+
+
 @njit
 def _dijkstra(samples, first, origin, dt, hold, tables, width, longest, t0, speed, graph, sources, source_ids, times,
               owner, heap, where, later, earlier):  # fmt: skip
@@ -813,30 +857,39 @@ def _dijkstra(samples, first, origin, dt, hold, tables, width, longest, t0, spee
         py = (sources[s, 1] - origin_y) / hy
         # A source off the node hull (outside Q, or in its outer half cell) seeds round its nearest hull point.
         qx, qy = min(max(px, 0.0), nx - 1.0), min(max(py, 0.0), ny - 1.0)
+        seeds = 0
         for iy in range(max(0, int(math.ceil(qy - radius))), min(ny - 1, int(math.floor(qy + radius))) + 1):
             for ix in range(max(0, int(math.ceil(qx - radius))), min(nx - 1, int(math.floor(qx + radius))) + 1):
                 if (ix - qx) ** 2 + (iy - qy) ** 2 > radius * radius:
                     continue
-                gx, gy = ix - px, iy - py
                 c = iy * nx + ix
                 if land[c]:
                     continue
-                if has_land and not _segment_clear(px, py, float(ix), float(iy), land, nx, ny):
+                # The land squares round the source itself do not block it: a vessel at sea within half a cell of
+                # the coast sits inside one and must still leave it.
+                if has_land and not _segment_clear(px, py, float(ix), float(iy), land, nx, ny, True):
                     continue
-                dx, dy = gx * hx, gy * hy
-                distance = math.sqrt(dx * dx + dy * dy)
-                if distance == 0.0:
-                    tau = 0.0
-                else:
-                    tau = _edge_time(samples, first, origin, dt, hold, k0, a0, 0.5 * (px + ix), 0.5 * (py + iy),
-                                     nx, ny, dx / distance, dy / distance, u2, distance)  # fmt: skip
-                    if tau < 0.0:
-                        return 1
-                    if tau == np.inf:
-                        continue
-                if tau < times[c]:
-                    times[c] = tau
-                    owner[c] = source_ids[s]
+                status, tau = _seed(samples, first, origin, dt, hold, k0, a0, px, py, ix, iy, graph, u2, times, owner,
+                                    source_ids[s])  # fmt: skip
+                if status:
+                    return status
+                if tau < np.inf:
+                    seeds += 1
+                    latest_seed = max(latest_seed, tau)
+        if seeds == 0 and has_land:
+            # Every segment is blocked (a vessel in a narrow inlet of the grid's land): the nearest water node.
+            nearest, best = -1, np.inf
+            for c in range(n_cells):
+                if not land[c]:
+                    d2 = ((c % nx - px) * hx) ** 2 + ((c // nx - py) * hy) ** 2
+                    if d2 < best:
+                        nearest, best = c, d2
+            if nearest >= 0:
+                status, tau = _seed(samples, first, origin, dt, hold, k0, a0, px, py, nearest % nx, nearest // nx,
+                                    graph, u2, times, owner, source_ids[s])  # fmt: skip
+                if status:
+                    return status
+                if tau < np.inf:
                     latest_seed = max(latest_seed, tau)
     # Buckets span the longest step a label can take past the current one (an edge, or a seed from 0).
     head = np.full(int(max(longest, latest_seed) / width) + 3 if width > 0.0 else 1, -1, dtype=np.int64)
@@ -1310,7 +1363,9 @@ def _statistics(
     owner: IntArray, times: FloatArray, speed: float, density: FloatArray, graph: _Graph, positions: FloatArray,
     cell_area: float,
 ) -> CellStatistics:  # fmt: skip
-    """Masses, centroids and costs (U·T)² of the cells ``owner`` (B, C) draws (:func:`_cell_sums`)."""
+    """Masses, centroids and saturated costs (U·min(T, T_sat))² of the cells ``owner`` (B, C) draws, and the
+    points nobody reaches at the saturated cost (:func:`_cell_sums`, :func:`saturation_distance`).
+    """
     batch, n = positions.shape[:2]
     per_vessel = density.ndim == 3
     density = np.ascontiguousarray(density.reshape(batch, n if per_vessel else 1, -1))
@@ -1318,22 +1373,34 @@ def _statistics(
     first = np.zeros((batch, n, 2))
     costs = np.zeros((batch, n))
     unreachable = np.zeros(batch)
-    _cell_sums(owner, times, speed, density, graph.arguments(), cell_area, masses, first, costs, unreachable)
+    cap = saturation_distance(graph.nx * graph.spacing[0], graph.ny * graph.spacing[1])
+    _cell_sums(owner, times, speed, cap, density, graph.arguments(), cell_area, masses, first, costs, unreachable)
     with np.errstate(divide="ignore", invalid="ignore"):
         centroids = np.where(masses[..., None] > 0.0, first / masses[..., None], positions)
+    unreachable = np.zeros(batch) if per_vessel else unreachable
     return CellStatistics(
         labels=owner.copy(),
         masses=masses,
         centroids=centroids,
         cell_costs=costs,
-        unreachable_mass=np.zeros(batch) if per_vessel else unreachable,
+        unreachable_mass=unreachable,
+        unreached_cost=unreachable * cap * cap,
     )
 
 
+def saturation_distance(width: float, height: float) -> float:
+    """U·T_sat, m: ``SATURATION_DIAMETERS`` diameters of a region ``width`` × ``height`` m.
+
+    The travel-time metric's cost saturates there, f = (U·min(T, T_sat))², and a point no vessel reaches costs
+    (U·T_sat)²: so H is monotone (a vessel removed, or one that reaches less, never lowers it) and finite.
+    """
+    return SATURATION_DIAMETERS * math.hypot(width, height)
+
+
 @njit
-def _cell_sums(owner, times, speed, density, graph, cell_area, masses, first, costs, unreachable):
-    """Per copy and vessel: M_i = Σ φ ΔA, Σ q φ ΔA and Σ (U·T)² φ ΔA over the points ``owner`` gives it, and
-    Σ φ ΔA over the points nobody reaches; ``density`` (B, 1 or n, C).
+def _cell_sums(owner, times, speed, cap, density, graph, cell_area, masses, first, costs, unreachable):
+    """Per copy and vessel: M_i = Σ φ ΔA, Σ q φ ΔA and Σ min(U·T, cap)² φ ΔA over the points ``owner`` gives it,
+    and Σ φ ΔA over the points nobody reaches; ``density`` (B, 1 or n, C).
     """
     nx, ny, origin_x, origin_y, hx, hy = graph[:6]
     per_vessel = density.shape[1] > 1
@@ -1344,7 +1411,7 @@ def _cell_sums(owner, times, speed, density, graph, cell_area, masses, first, co
                 unreachable[b] += density[b, 0, c] * cell_area
                 continue
             weight = density[b, i if per_vessel else 0, c] * cell_area
-            cost = speed * times[b, c]
+            cost = min(speed * times[b, c], cap)
             masses[b, i] += weight
             first[b, i, 0] += weight * (origin_x + (c % nx) * hx)
             first[b, i, 1] += weight * (origin_y + (c // nx) * hy)
