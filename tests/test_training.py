@@ -1,4 +1,6 @@
-"""Train → resume → load → compare on a tiny problem, seeded determinism, exact resume, and bootstrapping.
+"""Train → resume → load → compare on a tiny problem, seeded determinism, exact resume (after a kill and
+after SIGINT/SIGTERM), the progress log, a recipe for every preset, compare's grouping by configuration,
+and bootstrapping.
 
 Everything runs on a 16 × 16 grid with 20-second episodes of 5-second waypoint steps, so the whole file
 takes well under a minute; training to a good policy is the recipe's job (README, "Training"), not these tests'.
@@ -6,6 +8,14 @@ takes well under a minute; training to a good policy is the recipe's job (README
 
 from __future__ import annotations
 
+import os
+import re
+import shutil
+import signal
+import subprocess
+import sys
+import threading
+import time
 from pathlib import Path
 
 import numpy as np
@@ -18,6 +28,7 @@ from stable_baselines3.common.utils import obs_as_tensor
 
 from baselines.arguments import parse_key_values
 from flowcov_env import parallel_env
+from flowcov_env.scenarios import DATA_SCENARIOS, SCENARIOS
 from training import compare, train
 from training.envs import make_vec_env, resolve_scenario, scenario_to_data
 from training.policies import SB3Policy
@@ -27,6 +38,7 @@ pytestmark = pytest.mark.filterwarnings("ignore:rich is experimental")
 TINY_ENV = ["grid_cells=16", "max_cycles=20", "waypoint={hold: 5}"]
 TINY_PARAMS = ["n_steps=8", "batch_size=32", "n_epochs=2", "eval_freq=64", "save_freq=64", "n_envs=1", "n_eval_envs=1"]
 ROLLOUT = 8 * 8  # n_steps × 8 vessel rows
+REPO = Path(__file__).resolve().parents[1]
 
 
 def _train(tmp_path: Path, *extra: str, timesteps: int = 4 * ROLLOUT, seed: int = 3) -> Path:
@@ -76,7 +88,8 @@ def test_smoke_train_resume_compare(tmp_path: Path) -> None:
     assert resumed == run_dir
     assert PPO.load(str(run_dir / "model.zip"), device="cpu").num_timesteps == 6 * ROLLOUT
     assert len(yaml.safe_load((run_dir / "config.yml").read_text())["training_sessions"]) == 2
-    assert _train(tmp_path, timesteps=ROLLOUT).name == "still_water_2"  # numbered folders
+    shorter = _train(tmp_path, timesteps=ROLLOUT)
+    assert shorter.name == "still_water_2"  # numbered folders
 
     policy = SB3Policy.load(run_dir)
     env = policy.make_env("still_water", grid_cells=16, max_cycles=20)
@@ -89,9 +102,16 @@ def test_smoke_train_resume_compare(tmp_path: Path) -> None:
     with pytest.raises(ValueError, match="action_mode"):
         policy.check_env(parallel_env(scenario="still_water", grid_cells=16))
 
+    # another seed of run_dir's configuration, in another log folder under the same folder name
+    other_seed = tmp_path / "more" / "ppo" / "still_water_1"
+    shutil.copytree(run_dir, other_seed)
+    config = yaml.safe_load((other_seed / "config.yml").read_text())
+    (other_seed / "config.yml").write_text(yaml.safe_dump({**config, "seed": 9}, sort_keys=False))
     out = compare.main(
         [
             str(run_dir),
+            str(other_seed),
+            str(shorter),
             "--scenario",
             "still_water",
             "--seeds",
@@ -126,8 +146,22 @@ def test_smoke_train_resume_compare(tmp_path: Path) -> None:
     ):
         assert (out / name).exists(), name
     table = (out / "results.md").read_text()
-    for row in ("| drift |", "| random |", "| ppo still_water_1 |"):
-        assert row in table
+    rows = [
+        "| drift |",
+        "| random |",
+        f"| ppo {tmp_path.name}/ppo/still_water_1 [n_timesteps=384] |",
+        "| ppo more/ppo/still_water_1 [n_timesteps=384] |",
+        "| ppo still_water_2 [n_timesteps=64] |",
+        "| ppo (still_water) [n_timesteps=384], all 2 runs |",  # the two seeds of one configuration
+    ]
+    for row in rows:
+        assert row in table, row
+    assert "all 3 runs" not in table  # the 64-step run is not pooled with the 384-step ones
+    configurations = yaml.safe_load((out / "compare.yml").read_text())["configurations"]
+    assert configurations == {
+        "ppo (still_water) [n_timesteps=384]": [str(run_dir), str(other_seed)],
+        "ppo (still_water) [n_timesteps=64]": [str(shorter)],
+    }
 
 
 def test_seeded_runs_are_identical(tmp_path: Path) -> None:
@@ -203,6 +237,9 @@ def test_bad_settings_are_refused_before_any_folder_is_made(tmp_path: Path) -> N
         _train(tmp_path, "n_epochs=2.5")
     with pytest.raises(SystemExit):
         _train(tmp_path, "eval_freq=0")
+    for interval in ("-1", "nan", "soon"):
+        with pytest.raises(SystemExit):
+            _train(tmp_path, "--log-interval", interval)
     with pytest.raises(ValueError, match="unknown hyperparameter 'tau'"):
         train.validate_hyperparams("ppo", {"tau": 0.1})
     assert not (tmp_path / "ppo").exists() or not list((tmp_path / "ppo").iterdir())
@@ -393,3 +430,258 @@ def test_score_policies_takes_any_callable(tmp_path: Path) -> None:
     batched = next(r for r in evaluation.records if r.policy == "batched")
     assert batched.times[1] == 5.0  # its waypoint interface: one step spans the hold
     assert (tmp_path / "results.md").exists() and (tmp_path / "cost_ratio.png").exists()
+
+
+# ---------------------------------------------------------------------------------------- recipes
+def test_every_preset_has_a_recipe_and_a_missing_one_is_refused(tmp_path: Path) -> None:
+    presets = [*SCENARIOS, *DATA_SCENARIOS]
+    assert {"vortex", "double_gyre", "coastal", "dataset"} <= set(presets)
+    for algo in ("ppo", "sac"):
+        table = yaml.safe_load((train.HYPERPARAMS_DIR / f"{algo}.yml").read_text())
+        assert set(presets) <= set(table), f"{algo}.yml lacks {sorted(set(presets) - set(table))}"
+        for scenario in presets:
+            hyper = train.load_hyperparams(algo, scenario)
+            assert hyper["env_kwargs"]["action_mode"] == "waypoint"
+            train.validate_hyperparams(algo, hyper)
+    for scenario in ("vortex", "double_gyre", "coastal", "dataset"):  # the recipe trained on vortex
+        hyper = train.load_hyperparams("ppo", scenario)
+        assert (hyper["n_envs"], hyper["n_timesteps"]) == (32, 5_000_000)
+    for scenario in ("vortex", "double_gyre", "coastal"):
+        resolve_scenario(scenario, train.load_hyperparams("ppo", scenario)["env_kwargs"])
+
+    recipe = tmp_path / "mine.yml"
+    recipe.write_text("defaults:\n  n_epochs: 3\nstill_water: {}\ndefault: {}\n")
+    with pytest.raises(ValueError, match=r"no ppo hyperparameters for scenario 'vortex'") as error:
+        train.load_hyperparams("ppo", "vortex", recipe)
+    assert str(recipe) in str(error.value) and "['default', 'still_water']" in str(error.value)
+    assert train.load_hyperparams("ppo", "still_water", recipe)["n_epochs"] == 3
+    with pytest.raises(ValueError, match="'defaults'"):
+        train.load_hyperparams("ppo", "defaults", recipe)
+    with pytest.raises(SystemExit):  # the CLI: refused before any folder is made
+        train.main(["--scenario", "vortex", "--hyperparams-file", str(recipe), "--log-folder", str(tmp_path / "logs")])
+    assert not (tmp_path / "logs").exists() or not any((tmp_path / "logs").rglob("config.yml"))
+
+
+# ---------------------------------------------------------------------------------------- progress and stops
+_PROGRESS = re.compile(r"steps ([\d,]+)/([\d,]+) \([\d.]+ %\) \| [\d,]+ agent-steps/s \| ep_rew_mean \S+ .*\| eta ")
+
+
+class _Signal(BaseCallback):
+    """Sends ``signum`` to this process in the middle of the rollout after ``steps`` (or at the training start)."""
+
+    def __init__(self, signum: int, steps: int | None) -> None:
+        super().__init__()
+        self.signum, self.steps, self.sent = signum, steps, False
+
+    def _on_training_start(self) -> None:
+        if self.steps is None:
+            self.sent = True
+            os.kill(os.getpid(), self.signum)
+
+    def _on_step(self) -> bool:
+        if not self.sent and self.steps is not None and self.model.num_timesteps >= self.steps:
+            self.sent = True
+            os.kill(os.getpid(), self.signum)
+        return True
+
+
+def test_sigint_stops_at_a_checkpoint_the_run_resumes_from_exactly(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    straight = _train(tmp_path / "straight", timesteps=6 * ROLLOUT)
+    capsys.readouterr()
+    with pytest.raises(train.TrainingStopped) as stopped:
+        train.train(
+            "ppo",
+            "still_water",
+            seed=3,
+            timesteps=6 * ROLLOUT,
+            env_kwargs=parse_key_values(TINY_ENV),
+            hyperparams=parse_key_values([*TINY_PARAMS, "save_freq=1000000"]),  # no periodic checkpoint
+            log_folder=tmp_path / "stopped",
+            progress_bar=False,
+            log_interval=0,
+            callbacks=[_Signal(signal.SIGINT, 2 * ROLLOUT + 3 * 8)],  # 3 steps into the 3rd rollout
+        )
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # the handlers are put back
+    assert stopped.value.exit_code == 130 and stopped.value.steps == 3 * ROLLOUT  # after the rollout under way
+    split = tmp_path / "stopped" / "ppo" / "still_water_1"
+    assert (
+        [p.name for p in train.checkpoints(split)]
+        == [f"rl_model_{3 * ROLLOUT}_steps"]
+        == [stopped.value.checkpoint.name]
+    )
+    assert not (split / "model.zip").exists() and not list(split.rglob(".*partial*"))
+    session = yaml.safe_load((split / "config.yml").read_text())["training_sessions"][-1]
+    assert session["agent_steps"] == 3 * ROLLOUT and session["stopped_by"] == "SIGINT"
+
+    log = (split / "train.log").read_text()  # progress every rollout (log_interval=0), the stop and the checkpoint
+    assert [int(m.group(1)) for m in _PROGRESS.finditer(log)] == [ROLLOUT, 2 * ROLLOUT, 3 * ROLLOUT]
+    assert "evaluation at 192 agent-steps" in log and "checkpoint checkpoints/rl_model_192_steps" in log
+    assert "SIGINT: stopped at 192 agent-steps (checkpoint rl_model_192_steps)" in log
+    printed = capsys.readouterr().out  # stdout is not a terminal: the same lines, no progress bar
+    assert [int(m.group(1)) for m in _PROGRESS.finditer(printed)] == [ROLLOUT, 2 * ROLLOUT, 3 * ROLLOUT]
+
+    train.main(["--resume", str(split), "--no-progress-bar"])  # the run's own total
+    assert _same_weights(_weights(straight), _weights(split))
+    assert _same_weights(_weights(straight, "best_model.zip"), _weights(split, "best_model.zip"))
+    a, b = np.load(straight / "evaluations.npz"), np.load(split / "evaluations.npz")
+    assert a["timesteps"].tolist() == b["timesteps"].tolist() == [64, 128, 192, 256, 320, 384]
+    np.testing.assert_array_equal(a["results"], b["results"])
+    log = (split / "train.log").read_text()  # appended by the second session
+    assert "resumed at 192 of 384 agent-steps" in log and "done: 384 agent-steps" in log
+
+
+def test_a_stop_before_the_first_step_leaves_no_folder(tmp_path: Path) -> None:
+    with pytest.raises(train.TrainingStopped) as stopped:
+        train.train(
+            "ppo",
+            "still_water",
+            seed=3,
+            timesteps=2 * ROLLOUT,
+            env_kwargs=parse_key_values(TINY_ENV),
+            hyperparams=parse_key_values(TINY_PARAMS),
+            log_folder=tmp_path,
+            progress_bar=False,
+            callbacks=[_Signal(signal.SIGINT, None)],
+        )
+    assert stopped.value.checkpoint is None and stopped.value.steps == 0
+    assert not list((tmp_path / "ppo").iterdir())
+
+
+def test_sigterm_to_a_cli_run_checkpoints_and_resume_loses_no_step(tmp_path: Path) -> None:
+    """A real process, stdout a pipe: progress lines arrive as they are written, SIGTERM exits 143 after a
+    checkpoint at the step reached, and the resumed run is the straight run (constant schedules, so the total
+    given at the start does not matter).
+    """
+    params = [*TINY_PARAMS, "save_freq=1000000", "learning_rate=0.0003"]
+    command = [sys.executable, "-m", "training.train", "--scenario", "still_water", "--seed", "3"]
+    command += ["--timesteps", str(1000 * ROLLOUT), "--log-folder", str(tmp_path / "cli"), "--log-interval", "0"]
+    command += ["--env-kwargs", *TINY_ENV, "--hyperparams", *params]
+    process = subprocess.Popen(command, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    lines: list[str] = []
+    reader = threading.Thread(target=lambda: lines.extend(iter(process.stdout.readline, "")), daemon=True)
+    reader.start()
+    try:
+        deadline = time.monotonic() + 120
+        while not any((m := _PROGRESS.search(line)) and int(m.group(1)) >= 3 * ROLLOUT for line in list(lines)):
+            assert process.poll() is None and time.monotonic() < deadline, "".join(lines)
+            time.sleep(0.02)
+        process.send_signal(signal.SIGTERM)
+        assert process.wait(timeout=120) == 143, "".join(lines)
+    finally:
+        if process.poll() is None:
+            process.kill()
+            process.wait()
+    reader.join(timeout=10)
+    run_dir = tmp_path / "cli" / "ppo" / "still_water_1"
+    (newest,) = train.checkpoints(run_dir)  # the stop's: no periodic one (save_freq), no final one
+    stopped_at = int(re.fullmatch(r"rl_model_(\d+)_steps", newest.name).group(1))
+    assert stopped_at >= 3 * ROLLOUT and stopped_at % ROLLOUT == 0 and stopped_at < 1000 * ROLLOUT
+    assert PPO.load(str(newest / "model.zip"), device="cpu").num_timesteps == stopped_at
+    assert (newest / "vecnormalize.pkl").exists() and (newest / "state.pkl").exists()
+    assert f"SIGTERM: stopped at {stopped_at:,} agent-steps" in "".join(lines)
+    assert f"SIGTERM: stopped at {stopped_at:,} agent-steps" in (run_dir / "train.log").read_text()
+    session = yaml.safe_load((run_dir / "config.yml").read_text())["training_sessions"][-1]
+    assert (session["agent_steps"], session["stopped_by"]) == (stopped_at, "SIGTERM")
+
+    total = stopped_at + 2 * ROLLOUT
+    train.main(["--resume", str(run_dir), "--timesteps", str(total), "--no-progress-bar"])
+    straight = train.main(
+        ["--scenario", "still_water", "--seed", "3", "--timesteps", str(total), "--log-folder", str(tmp_path / "a")]
+        + ["--env-kwargs", *TINY_ENV, "--hyperparams", *params, "--no-progress-bar"]
+    )
+    assert PPO.load(str(run_dir / "model.zip"), device="cpu").num_timesteps == total
+    assert _same_weights(_weights(straight), _weights(run_dir))
+    a, b = np.load(straight / "evaluations.npz"), np.load(run_dir / "evaluations.npz")
+    assert b["timesteps"].tolist() == a["timesteps"].tolist() == list(range(ROLLOUT, total + 1, ROLLOUT))
+    np.testing.assert_array_equal(a["results"], b["results"])
+
+
+# ---------------------------------------------------------------------------------------- compare's groups
+def _fake_run(folder: Path, config: dict, **changes: object) -> Path:
+    """A run folder with only a ``config.yml``: ``config`` with dotted ``changes`` (``"hyperparams.n_epochs"``)."""
+    data = yaml.safe_load(yaml.safe_dump(config))
+    for key, value in changes.items():
+        *path, last = key.split(".")
+        node = data
+        for part in path:
+            node = node[part]
+        node[last] = value
+    folder.mkdir(parents=True)
+    (folder / "config.yml").write_text(yaml.safe_dump(data, sort_keys=False))
+    return folder
+
+
+def test_compare_groups_runs_by_their_configuration(tmp_path: Path) -> None:
+    hyper = train.load_hyperparams("ppo", "vortex")
+    config = {
+        "algo": "ppo",
+        "scenario": "vortex",
+        "seed": 0,
+        "n_timesteps": 1_000_000,
+        "n_vessels": 8,
+        "hyperparams": {**hyper, "n_timesteps": 1_000_000},
+        "env_config": scenario_to_data(resolve_scenario("vortex", hyper["env_kwargs"])),
+        "versions": {"flowcov_env": "1"},
+        "training_sessions": [{"agent_steps": 1_000_000}],
+    }
+    five = {"n_timesteps": 5_000_000, "hyperparams.n_timesteps": 5_000_000}
+    runs = [
+        _fake_run(tmp_path / "logs" / "ppo" / "vortex_1", config),
+        _fake_run(tmp_path / "logs" / "ppo" / "vortex_2", config, seed=1, **{"versions.flowcov_env": "2"}),
+        _fake_run(tmp_path / "logs_5M" / "ppo" / "vortex_1", config, **five),
+        _fake_run(tmp_path / "logs_5M" / "ppo" / "vortex_2", config, seed=1, training_sessions=[], **five),
+    ]
+    groups = compare.run_groups(runs)
+    assert [groups[r] for r in runs] == [
+        ("ppo (vortex) [n_timesteps=1M]", "n_timesteps=1M"),
+        ("ppo (vortex) [n_timesteps=1M]", "n_timesteps=1M"),  # seed, versions, sessions: the same configuration
+        ("ppo (vortex) [n_timesteps=5M]", "n_timesteps=5M"),
+        ("ppo (vortex) [n_timesteps=5M]", "n_timesteps=5M"),
+    ]
+    assert compare.run_groups(runs[:2]) == {r: ("ppo (vortex)", "") for r in runs[:2]}  # one configuration: as before
+    names = compare.run_names(runs)  # parents added where folder names clash
+    assert [names[r] for r in runs] == [
+        "logs/ppo/vortex_1",
+        "logs/ppo/vortex_2",
+        "logs_5M/ppo/vortex_1",
+        "logs_5M/ppo/vortex_2",
+    ]
+    assert compare.run_names([runs[0], runs[1]]) == {runs[0]: "vortex_1", runs[1]: "vortex_2"}
+    with pytest.raises(ValueError, match="given twice"):
+        compare.run_names([runs[0], runs[0]])
+
+    # env overrides show as env.<key> (not the resolved scenario's copy), hyperparameters by name; another
+    # training scenario is another group already
+    overrides = {
+        "hyperparams.env_kwargs": {**hyper["env_kwargs"], "max_cycles": 200},
+        "env_config.max_cycles": 200,
+        "hyperparams.n_epochs": 10,
+    }
+    others = [
+        _fake_run(tmp_path / "b" / "vortex_1", config),
+        _fake_run(tmp_path / "b" / "vortex_2", config, **overrides),
+        _fake_run(tmp_path / "b" / "coastal_1", config, scenario="coastal", **overrides),
+    ]
+    labels = [label for label, _ in map(compare.run_groups(others).get, others)]
+    assert labels == [
+        "ppo (vortex) [n_epochs=5, env.max_cycles=unset]",
+        "ppo (vortex) [n_epochs=10, env.max_cycles=200]",
+        "ppo (coastal)",
+    ]
+    torch_runs = [
+        _fake_run(tmp_path / "t" / f"still_water_{i}", {"algo": "torch_ppo", "arguments": arguments, "env_config": {}})
+        for i, arguments in enumerate(
+            [
+                {"scenario": "still_water", "seed": 0, "out": "a", "threads": 1, "total_steps": 100},
+                {"scenario": "still_water", "seed": 1, "out": "b", "threads": 2, "total_steps": 100},
+                {"scenario": "still_water", "seed": 0, "out": "a", "threads": 1, "total_steps": 200000},
+            ]
+        )
+    ]
+    assert [compare.run_groups(torch_runs)[r][0] for r in torch_runs] == [
+        "torch_ppo (still_water) [total_steps=100]",
+        "torch_ppo (still_water) [total_steps=100]",
+        "torch_ppo (still_water) [total_steps=200k]",
+    ]

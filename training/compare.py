@@ -14,13 +14,18 @@ Writes into ``--out`` (default ``<log folder of the first run>/compare/<scenario
 
 * ``results.md`` and ``results.csv``: **the baseline evaluation's table** (``baselines.evaluate.write_tables``:
   final H/H_CVT with its 95 % interval, median, H/H*, ∫H/H_CVT dt, t₅ %, effort, e, |β|, mass error, failures,
-  information), one row per policy and one pooled row per recipe when several runs (seeds) of it are given;
+  information), one row per policy and one pooled row per recipe when several runs (seeds) of it are given.
+  A recipe is a configuration (:func:`run_groups`): runs are pooled only when their ``config.yml`` agree in
+  everything but the seed (algorithm, training scenario, resolved hyperparameters with ``n_timesteps``, env
+  overrides, resolved scenario); runs that differ carry the settings they differ in, in brackets
+  (``ppo (vortex) [n_timesteps=5M], all 3 runs``), and runs of the same folder name from different log
+  folders are named with their parent folders;
 * ``cost_ratio.png``: H(t)/H_CVT(t), mean ± std over the seeds, learned and model-based policies together;
 * ``learning_curves.png``: each run's curve against agent-steps: the periodic evaluations of a
   ``training.train`` run (``evaluations.npz``: mean team reward per step and vessel, −H/H_ref minus the boundary
   penalty, deterministic policy), the rollouts of a ``training.torch_ppo`` run (``progress.csv``);
 * ``<run>.gif``: the first run's learned policy on the first seed (``render_mode="rgb_array"``, imageio);
-* ``compare.yml``: the arguments and the overrides used.
+* ``compare.yml``: the arguments, the overrides used and the runs of each configuration.
 
 Everything is written into a staging folder beside ``--out`` that replaces it as a whole at the end
 (:func:`baselines.outputs.staged_folder`): a killed or failed comparison leaves the previous one.
@@ -52,7 +57,16 @@ from baselines.arguments import (
     positive_int,
 )
 
-__all__ = ["load_policy", "plot_cost_ratio", "plot_learning_curves", "write_gif", "main"]
+__all__ = [
+    "load_policy",
+    "run_configuration",
+    "run_groups",
+    "run_names",
+    "plot_cost_ratio",
+    "plot_learning_curves",
+    "write_gif",
+    "main",
+]
 
 
 def load_policy(run_dir: str | Path, which: str = "final") -> Any:
@@ -70,12 +84,152 @@ def load_policy(run_dir: str | Path, which: str = "final") -> Any:
     return SB3Policy.load(run_dir, which=which)
 
 
-def _run_group(run_dir: Path) -> str:
+def _read_config(run_dir: Path) -> dict[str, Any]:
     with open(run_dir / "config.yml", encoding="utf-8") as stream:
-        config = yaml.safe_load(stream)
+        return yaml.safe_load(stream)
+
+
+def _run_group(run_dir: Path) -> str:
+    config = _read_config(run_dir)
     scenario = config.get("scenario") or config["arguments"]["scenario"]
     critic = (config.get("arguments") or {}).get("critic")
     return f"{config['algo']}{f' {critic} critic' if critic == 'state' else ''} ({scenario})"
+
+
+#: ``config.yml`` entries that are no part of a run's configuration (``training.train``'s; a
+#: ``training.torch_ppo`` run's ``arguments`` lose :data:`NOT_TORCH_ARGUMENTS`).
+NOT_CONFIGURATION = ("seed", "versions", "training_sessions")
+NOT_TORCH_ARGUMENTS = ("seed", "out", "threads")
+
+_UNSET = object()
+
+
+def run_configuration(config: dict[str, Any]) -> dict[str, Any]:
+    """What a run's ``config.yml`` says about how it was trained, but for the seed: runs with equal
+    configurations are seeds of one recipe, and only those are pooled.
+    """
+    out = {key: value for key, value in config.items() if key not in NOT_CONFIGURATION}
+    if isinstance(out.get("arguments"), dict):
+        out["arguments"] = {k: v for k, v in out["arguments"].items() if k not in NOT_TORCH_ARGUMENTS}
+    return out
+
+
+def _flatten(data: Any, prefix: str = "") -> dict[str, Any]:
+    """Nested mappings as ``{"a.b.c": value}`` (lists are values)."""
+    if isinstance(data, dict) and data:
+        return {k: v for key, value in data.items() for k, v in _flatten(value, f"{prefix}{key}.").items()}
+    return {prefix[:-1]: data}
+
+
+def _canonical(value: Any) -> str:
+    return "<unset>" if value is _UNSET else yaml.safe_dump(value, sort_keys=True, default_flow_style=True)
+
+
+def _show(value: Any) -> str:
+    """A setting's value in a row label: ``5M``, ``200k``, ``0.0003``, ``[256, 256]``, ``unset``."""
+    if value is _UNSET:
+        return "unset"
+    if isinstance(value, bool) or value is None:
+        return yaml.safe_dump(value).split("\n")[0]
+    if isinstance(value, int):
+        if value and value % 1_000_000 == 0:
+            return f"{value // 1_000_000}M"
+        return f"{value // 1000}k" if value >= 10_000 and value % 1000 == 0 else str(value)
+    if isinstance(value, float):
+        return f"{value:g}"
+    if isinstance(value, str):
+        return value
+    return yaml.safe_dump(value, default_flow_style=True, width=10**6).strip()
+
+
+def _short(key: str) -> str:
+    """``hyperparams.env_kwargs.max_cycles`` → ``env.max_cycles``, ``hyperparams.n_epochs`` → ``n_epochs``."""
+    for prefix, short in (
+        ("hyperparams.env_kwargs.", "env."),
+        ("arguments.env_kwargs.", "env."),
+        ("hyperparams.", ""),
+        ("arguments.", ""),
+    ):
+        if key.startswith(prefix):
+            return short + key[len(prefix) :]
+    return key
+
+
+def _explained(key: str, differing: Sequence[str]) -> bool:
+    """Whether a differing ``key`` follows from another one shown: ``env_config.*`` from the env overrides
+    of the same section, ``n_vessels`` from ``env_config.n_vessels``, ``hyperparams.n_timesteps`` from
+    ``n_timesteps``.
+    """
+    if key == "hyperparams.n_timesteps":
+        return "n_timesteps" in differing
+    if key == "n_vessels":
+        return True  # always beside env_config.n_vessels
+    if key.startswith("env_config."):
+        section = key.split(".")[1]
+        return any(_short(other).startswith("env.") and _short(other).split(".")[1] == section for other in differing)
+    return False
+
+
+def run_groups(run_dirs: Sequence[str | Path]) -> dict[Path, tuple[str, str]]:
+    """Each run's group label and its distinguishing settings (``""`` when there are none).
+
+    Runs are grouped by their configuration without the seed (:func:`run_configuration`: the algorithm, the
+    training scenario, the resolved hyperparameters including ``n_timesteps`` and ``n_envs``, the env overrides
+    and the resolved scenario). Runs of one algorithm and training scenario that differ in anything else get
+    the settings they differ in, ``"n_timesteps=5M, env.max_cycles=200"``, after the label, so a 1 M and a
+    5 M run are never pooled into one row.
+    """
+    runs = [Path(r) for r in run_dirs]
+    configs = {run: run_configuration(_read_config(run)) for run in runs}
+    base = {run: _run_group(run) for run in runs}
+    out: dict[Path, tuple[str, str]] = {}
+    for label in dict.fromkeys(base.values()):
+        members = [run for run in runs if base[run] == label]
+        recipes: dict[str, dict[str, Any]] = {}
+        for run in members:
+            recipes.setdefault(_canonical(configs[run]), _flatten(configs[run]))
+        if len(recipes) == 1:
+            out.update({run: (label, "") for run in members})
+            continue
+        flats = list(recipes.values())
+        keys = list(dict.fromkeys(key for flat in flats for key in flat))
+        differing = [k for k in keys if len({_canonical(flat.get(k, _UNSET)) for flat in flats}) > 1]
+        shown = [k for k in differing if not _explained(k, differing)]
+        settings = {
+            recipe: ", ".join(f"{_short(k)}={_show(flat.get(k, _UNSET))}" for k in shown)
+            for recipe, flat in recipes.items()
+        }
+        if len(set(settings.values())) < len(settings):  # what was left out told some apart: show everything
+            settings = {
+                recipe: ", ".join(f"{_short(k)}={_show(flat.get(k, _UNSET))}" for k in differing)
+                for recipe, flat in recipes.items()
+            }
+        for run in members:
+            text = settings[_canonical(configs[run])]
+            out[run] = (f"{label} [{text}]", text)
+    return out
+
+
+def run_names(run_dirs: Sequence[str | Path]) -> dict[Path, str]:
+    """A distinct name per run folder: its own name, with as many parent folders as needed to tell runs of the
+    same name apart (``logs_1M/ppo/vortex_1`` beside ``logs_5M/ppo/vortex_1``).
+
+    Raises:
+        ValueError: a folder given twice.
+    """
+    runs = [Path(r) for r in run_dirs]
+    resolved = [run.resolve() for run in runs]
+    if len(set(resolved)) < len(resolved):
+        twice = sorted({str(run) for run, path in zip(runs, resolved, strict=True) if resolved.count(path) > 1})
+        raise ValueError(f"run folders given twice: {twice}")
+    depths = [1] * len(runs)
+    while True:
+        names = ["/".join(path.parts[-depth:]) for path, depth in zip(resolved, depths, strict=True)]
+        clashing = [i for i, name in enumerate(names) if names.count(name) > 1]
+        if not clashing:
+            return dict(zip(runs, names, strict=True))
+        for i in clashing:
+            depths[i] += 1
 
 
 # ---------------------------------------------------------------------------------------- outputs
@@ -148,22 +302,29 @@ def load_learning_curve(run_dir: str | Path) -> tuple[np.ndarray, np.ndarray, di
     return data["timesteps"], data["results"].mean(axis=1) / lengths, config
 
 
-def plot_learning_curves(run_dirs: Sequence[str | Path], path: str | Path) -> None:
-    """Each run's evaluation curve, one panel per (algo, training scenario, reward), with the mean over runs."""
+def plot_learning_curves(
+    run_dirs: Sequence[str | Path], path: str | Path, names: dict[Path, str] | None = None
+) -> None:
+    """Each run's evaluation curve, one panel per configuration (:func:`run_groups`: runs that differ only in
+    their seed), with the mean over the panel's runs; ``names`` label the runs (default: :func:`run_names`).
+    """
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    run_dirs = [Path(r) for r in run_dirs]
+    groups = run_groups(run_dirs)
+    names = names or run_names(run_dirs)
     panels: dict[str, list[tuple[str, np.ndarray, np.ndarray]]] = {}
-    for run_dir in map(Path, run_dirs):
+    for run_dir in run_dirs:
         if not ((run_dir / "evaluations.npz").exists() or (run_dir / "progress.csv").exists()):
             continue
         steps, reward, config = load_learning_curve(run_dir)
         seed = config.get("seed", (config.get("arguments") or {}).get("seed"))
         config["seed"] = seed
-        title = _run_group(run_dir)
-        panels.setdefault(title, []).append((f"{run_dir.name} (seed {config['seed']})", steps, reward))
+        title = groups[run_dir][0]
+        panels.setdefault(title, []).append((f"{names[run_dir]} (seed {config['seed']})", steps, reward))
     if not panels:
         return
     fig, axes = plt.subplots(1, len(panels), figsize=(6 * len(panels), 4), squeeze=False)
@@ -275,6 +436,10 @@ def main(argv: Sequence[str] | None = None) -> Path:
     parser = build_parser()
     args = parser.parse_args(argv)
     runs = [Path(r) for r in args.runs]
+    try:
+        names = run_names(runs)
+    except ValueError as error:
+        parser.error(str(error))
     if not runs and (args.scenario is None or args.out is None):
         parser.error("without RUN_DIR (baselines only, e.g. to fill --cache) give --scenario and --out")
     if not runs and not args.baselines:
@@ -300,28 +465,46 @@ def main(argv: Sequence[str] | None = None) -> Path:
     scenario = args.scenario
     overrides = {**EVALUATION_OVERRIDES.get(scenario, {}), **env_kwargs}
     out = Path(args.out) if args.out else runs[0].parent.parent / "compare" / scenario
+    # one pooled row per configuration (runs that differ only in their seed), its settings in the label
+    run_group = run_groups(runs)
     contenders, learned = [], []
     for which in args.model:
         suffix = "" if which == "final" else f" ({which})"
         for run in runs:
             policy = load_policy(run, which)
-            policy.name += suffix
+            label, settings = run_group[run]
+            if policy.name.endswith(run.name):  # "<algo> <folder>": a distinct folder name, the settings
+                policy.name = policy.name[: len(policy.name) - len(run.name)] + names[run]
+            policy.name += (f" [{settings}]" if settings else "") + suffix
             learned.append(policy)
             contenders.append(
-                Contender(policy.name, as_factory(policy, policy.name), policy.env_overrides, _run_group(run) + suffix)
+                Contender(policy.name, as_factory(policy, policy.name), policy.env_overrides, label + suffix)
             )
     notes = (
         "Each learned policy runs with its training interface ("
         + "; ".join(f"{p.name}: `{p.env_overrides}`" for p in learned)
         + ")."
     )
+    configurations = list(dict.fromkeys(label for label, _ in run_group.values()))
+    if len(configurations) > 1:
+        notes += (
+            " Runs are pooled only with runs of the same configuration (all but the seed): "
+            + "; ".join(f"{c}: {sum(1 for g, _ in run_group.values() if g == c)} run(s)" for c in configurations)
+            + "."
+        )
     groups = {c.name: c.group for c in contenders}
 
     def write_more(evaluation: Evaluation, folder: Path) -> None:
         """compare.yml, the pooled cost ratio, the learning curves and the GIF, beside the table."""
         with open(folder / "compare.yml", "w", encoding="utf-8") as stream:
             yaml.safe_dump(
-                {**vars(args), "scenario": scenario, "overrides": overrides, "runs": [str(r) for r in runs]},
+                {
+                    **vars(args),
+                    "scenario": scenario,
+                    "overrides": overrides,
+                    "runs": [str(r) for r in runs],
+                    "configurations": {c: [str(r) for r in runs if run_group[r][0] == c] for c in configurations},
+                },
                 stream,
                 sort_keys=False,
             )
@@ -332,7 +515,7 @@ def main(argv: Sequence[str] | None = None) -> Path:
             folder / "cost_ratio.png",
             title=f"{scenario}: H(t)/H_CVT(t), mean ± std over seeds {list(args.seeds)}",
         )
-        plot_learning_curves(runs, folder / "learning_curves.png")
+        plot_learning_curves(runs, folder / "learning_curves.png", names)
         if args.gif and learned:
             write_gif(
                 learned[0], scenario, args.seeds[0], overrides, folder / f"{runs[0].name}.gif", every=args.gif_every

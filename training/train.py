@@ -9,10 +9,11 @@ Usage::
     python -m training.train --resume logs/ppo/default_1 --timesteps 6000000
 
 Hyperparameters come from ``training/hyperparams/<algo>.yml`` keyed by scenario (``defaults`` deep-merged
-under each entry; see the comments there), then ``--hyperparams key=value`` overrides (each value parsed
-by ``yaml.safe_load``). Nothing is ever ``eval``-ed: ``policy_kwargs`` are plain mappings whose
-``activation_fn`` / ``optimizer_class`` are names resolved from a whitelist. Every key and its type are
-checked against the algorithm's signature before anything is built or written.
+under each entry; see the comments there; a scenario without an entry is refused, naming the file and the
+entries it has), then ``--hyperparams key=value`` overrides (each value parsed by ``yaml.safe_load``).
+Nothing is ever ``eval``-ed: ``policy_kwargs`` are plain mappings whose ``activation_fn`` /
+``optimizer_class`` are names resolved from a whitelist. Every key and its type are checked against the
+algorithm's signature before anything is built or written.
 
 Timesteps are **agent-steps** (one vessel, one env step), SB3's ``num_timesteps`` on the row-per-vessel
 VecEnv (:mod:`flowcov_env.sb3_vec_env`); in the recipes' waypoint mode one env step spans the waypoint hold.
@@ -32,7 +33,12 @@ been built, and removed again if it fails before its first checkpoint) holding:
   replay buffer, and ``state.pkl`` with everything else the run's future depends on (the simulation's
   arrays and generators, the last observations, the monitor's and the normaliser's running sums, the
   torch/numpy/python generators, the evaluation history and best score, the logger's pending values);
-* ``tb/`` TensorBoard (episode statistics from VecMonitor).
+* ``tb/`` TensorBoard (episode statistics from VecMonitor);
+* ``train.log``: the sessions' progress (appended), a line every ``--log-interval`` seconds (agent-steps
+  done of the total, agent-steps/s over the session, the mean episode return of the last 100 row-episodes,
+  the last evaluation, the time left at that rate), one per evaluation and checkpoint, the start and end of
+  each session. Off a terminal (or with ``--no-progress-bar``) the same lines go to stdout, flushed line by
+  line; on a terminal stdout shows the progress bar instead.
 
 Every file is written to a temporary name and renamed, so a kill leaves the old version or the new one.
 ``--resume`` continues from the newest checkpoint that loads (falling back to older ones): the same
@@ -40,6 +46,11 @@ episodes, the same random draws, the evaluation history appended and TensorBoard
 checkpoint, so a killed run resumed is the run it would have been (tested bit for bit). It takes only
 ``--timesteps`` (a new total, to extend a run: a schedule such as ``lin_3e-4`` then stretches over the new
 total from where it stands), ``--threads`` and the display flags; anything else is refused.
+
+SIGINT (Ctrl-C) and SIGTERM stop a run at the next rollout start (after the update of the rollout under way,
+so every counted step has been trained on) with a checkpoint there like the periodic ones, then exit with
+130 or 143; ``--resume`` continues from it as from any other. A second signal stops at once (the last
+checkpoint written stays the newest). A stop before the first step of a new run leaves no folder.
 """
 
 from __future__ import annotations
@@ -48,13 +59,16 @@ import argparse
 import collections.abc
 import copy
 import inspect
+import logging
 import math
 import os
 import pickle
 import random
 import re
 import shutil
+import signal
 import sys
+import threading
 import time
 import types
 import typing
@@ -88,6 +102,8 @@ __all__ = [
     "key_value",
     "next_run_dir",
     "checkpoints",
+    "ProgressLog",
+    "TrainingStopped",
     "train",
     "main",
 ]
@@ -132,6 +148,9 @@ EVAL_SEED_OFFSET = 10_000
 
 CHECKPOINT_PREFIX = "rl_model"
 
+#: The run's progress log (``train.log`` in the run folder; stdout when no progress bar shows).
+LOG = logging.getLogger("training.train")
+
 
 # ---------------------------------------------------------------------------------------- configuration
 def _deep_merge(base: dict[str, Any], update: dict[str, Any]) -> dict[str, Any]:
@@ -149,16 +168,28 @@ def load_hyperparams(
 ) -> dict[str, Any]:
     """Hyperparameters of ``algo`` for ``scenario``: ``defaults`` ⊕ ``<scenario>`` ⊕ ``overrides`` (deep merge).
 
+    Every scenario trained needs its own entry (``<scenario>: {}`` takes the defaults as they are), as in
+    rl-baselines3-zoo: a preset the file does not name is refused rather than trained on defaults nobody chose
+    for it. ``--hyperparams-file`` points at another file with an entry for it.
+
     Raises:
-        ValueError: the file has neither an entry for ``scenario`` nor ``defaults``, or is not a mapping.
+        ValueError: the file has no entry for ``scenario`` (naming the file and the scenarios it has), an entry
+            or ``defaults`` that is not a mapping, or is not a mapping itself.
     """
     path = Path(path) if path is not None else HYPERPARAMS_DIR / f"{algo}.yml"
     with open(path, encoding="utf-8") as stream:
         table = yaml.safe_load(stream) or {}
     if not isinstance(table, dict):
         raise ValueError(f"{path}: expected a mapping keyed by scenario, got {type(table).__name__}")
-    if scenario not in table and "defaults" not in table:
-        raise ValueError(f"{path}: no entry for scenario {scenario!r} and no 'defaults'; entries: {sorted(table)}")
+    if scenario == "defaults" or scenario not in table:
+        entries = sorted(str(key) for key in table if key != "defaults")
+        raise ValueError(
+            f"{path}: no {algo} hyperparameters for scenario {scenario!r}; the file has entries for {entries}. "
+            f"Add '{scenario}: {{}}' to it to train with its defaults, or give --hyperparams-file"
+        )
+    for key in ("defaults", scenario):
+        if not isinstance(table.get(key) or {}, dict):
+            raise ValueError(f"{path}: the entry {key!r} must be a mapping, got {table[key]!r}")
     merged = _deep_merge(table.get("defaults") or {}, table.get(scenario) or {})
     return _deep_merge(merged, overrides or {})
 
@@ -402,7 +433,15 @@ class RunKeeper(BaseCallback):
     due steps) travels in the checkpoint.
     """
 
-    def __init__(self, run_dir: Path, eval_env: VecEnv, eval_seed: int, eval_freq: int, save_freq: int) -> None:
+    def __init__(
+        self,
+        run_dir: Path,
+        eval_env: VecEnv,
+        eval_seed: int,
+        eval_freq: int,
+        save_freq: int,
+        stop: StopRequest | None = None,
+    ) -> None:
         super().__init__()
         self.run_dir, self.eval_env, self.eval_seed = run_dir, eval_env, eval_seed
         self.eval_freq, self.save_freq = eval_freq, save_freq
@@ -410,6 +449,8 @@ class RunKeeper(BaseCallback):
         self.best_mean_reward = -np.inf
         self.next_eval, self.next_save = eval_freq, save_freq
         self.pending_log: dict[str, dict] | None = None
+        self.stop = stop
+        self.session_start = 0
 
     def state(self) -> dict[str, Any]:
         return {
@@ -425,6 +466,7 @@ class RunKeeper(BaseCallback):
         self.next_eval, self.next_save = state["next_eval"], state["next_save"]
 
     def _on_training_start(self) -> None:
+        self.session_start = self.model.num_timesteps
         if self.pending_log:  # the logger's values recorded before the checkpoint, not yet written
             for name in ("name_to_value", "name_to_count", "name_to_excluded"):
                 getattr(self.logger, name).update(self.pending_log[name])
@@ -432,6 +474,19 @@ class RunKeeper(BaseCallback):
 
     def _on_rollout_start(self) -> None:
         self.keep(final=False)
+        if self.stop is not None and self.stop.signum is not None:
+            self.stop_here(self.stop.signum)
+
+    def stop_here(self, signum: int) -> None:
+        """End the session at this rollout start with a checkpoint here (see :class:`TrainingStopped`)."""
+        steps = self.model.num_timesteps
+        folder: Path | None = self.run_dir / "checkpoints" / f"{CHECKPOINT_PREFIX}_{steps}_steps"
+        if not folder.is_dir():  # not just written by keep(), nor the one this session resumed from
+            folder = self.checkpoint() if steps > self.session_start else None
+        name = signal.Signals(signum).name
+        where = f"checkpoint {folder.name}" if folder is not None else "nothing trained this session, no checkpoint"
+        LOG.warning("%s: stopped at %s agent-steps (%s)", name, f"{steps:,}", where)
+        raise TrainingStopped(signum, steps, folder)
 
     def keep(self, final: bool) -> None:
         """Evaluate and checkpoint where due (``final``: the end of a session, a checkpoint in any case)."""
@@ -471,9 +526,17 @@ class RunKeeper(BaseCallback):
         mean = float(np.mean(rewards))
         self.logger.record("eval/mean_reward", mean)
         self.logger.record("eval/mean_ep_length", float(np.mean(lengths)))
-        if mean > self.best_mean_reward:
+        best = mean > self.best_mean_reward
+        if best:
             self.best_mean_reward = mean
             _save_model(self.model, self.run_dir / "best_model.zip")
+        LOG.info(
+            "evaluation at %s agent-steps: mean return %.4g over %d episodes%s",
+            f"{self.model.num_timesteps:,}",
+            mean,
+            len(rewards),
+            " (new best: best_model.zip)" if best else f" (best {self.best_mean_reward:.4g})",
+        )
 
     def checkpoint(self) -> Path:
         """Write ``checkpoints/rl_model_<steps>_steps/`` (into a temporary folder, then renamed)."""
@@ -519,7 +582,146 @@ class RunKeeper(BaseCallback):
         if final.exists():
             shutil.rmtree(final)
         os.replace(partial, final)
+        LOG.info("checkpoint %s", final.relative_to(self.run_dir).as_posix())
         return final
+
+
+# ---------------------------------------------------------------------------------------- progress and stops
+def _duration(seconds: float) -> str:
+    """``"1 h 02 min"``, ``"6 min 13 s"``, ``"42 s"``."""
+    seconds = max(0, round(seconds))
+    hours, rest = divmod(seconds, 3600)
+    minutes, secs = divmod(rest, 60)
+    if hours:
+        return f"{hours} h {minutes:02d} min"
+    return f"{minutes} min {secs:02d} s" if minutes else f"{secs} s"
+
+
+class ProgressLog(BaseCallback):
+    """A progress line every ``interval`` seconds (checked at the end of each rollout; 0: every rollout) and
+    one at the end of the session, through :data:`LOG`: agent-steps done of ``total``, agent-steps/s over the
+    session, the mean episode return of the last 100 row-episodes (SB3's ``rollout/ep_rew_mean``), the last
+    evaluation of ``keeper`` and the time left at the session's rate.
+    """
+
+    def __init__(self, total: int, interval: float, keeper: RunKeeper | None = None) -> None:
+        super().__init__()
+        self.total, self.interval, self.keeper = total, interval, keeper
+        self.started = self.last = 0.0
+        self.start_steps = self.reported = 0
+
+    def _on_training_start(self) -> None:
+        self.started = self.last = time.monotonic()
+        self.start_steps = self.reported = self.model.num_timesteps
+
+    def _on_step(self) -> bool:
+        return True
+
+    def _on_rollout_end(self) -> None:
+        if time.monotonic() - self.last >= self.interval:
+            self.report()
+
+    def _on_training_end(self) -> None:
+        if self.model.num_timesteps != self.reported:
+            self.report()
+
+    def line(self) -> str:
+        steps, now = self.model.num_timesteps, time.monotonic()
+        rate = (steps - self.start_steps) / (now - self.started) if now > self.started else 0.0
+        parts = [
+            f"steps {steps:,}/{self.total:,} ({100 * steps / self.total:.1f} %)",
+            f"{rate:,.0f} agent-steps/s",
+        ]
+        episodes = [info["r"] for info in self.model.ep_info_buffer or []]
+        parts.append(f"ep_rew_mean {np.mean(episodes):.4g}" if episodes else "ep_rew_mean –")
+        history = self.keeper.history if self.keeper is not None else None
+        if history and history["timesteps"]:
+            parts.append(f"eval {np.mean(history['results'][-1]):.4g} at {history['timesteps'][-1]:,}")
+        left = max(self.total - steps, 0)
+        parts.append(f"eta {_duration(left / rate)}" if rate > 0 else "eta –")
+        return " | ".join(parts)
+
+    def report(self) -> None:
+        self.last, self.reported = time.monotonic(), self.model.num_timesteps
+        LOG.info("%s", self.line())
+
+
+class TrainingStopped(BaseException):
+    """A run stopped by SIGINT or SIGTERM (a ``BaseException``, like ``KeyboardInterrupt``).
+
+    Attributes:
+        signum: the signal.
+        steps: the agent-steps trained when it stopped.
+        checkpoint: the checkpoint folder at ``steps`` (None: stopped before anything was trained this session,
+            or by a second signal, when the newest checkpoint written is the one to resume from).
+        exit_code: 128 + ``signum`` (130 for SIGINT, 143 for SIGTERM), the shell's convention.
+    """
+
+    def __init__(self, signum: int, steps: int | None = None, checkpoint: Path | None = None) -> None:
+        super().__init__(signum, steps, checkpoint)  # the arguments, so that it pickles
+        self.signum, self.steps, self.checkpoint = signum, steps, checkpoint
+        self.exit_code = 128 + signum
+
+    def __str__(self) -> str:
+        return f"{signal.Signals(self.signum).name} at {self.steps} agent-steps, checkpoint {self.checkpoint}"
+
+
+class StopRequest:
+    """SIGINT/SIGTERM handlers that note the signal (the run stops at the next rollout start, see
+    :meth:`RunKeeper.stop_here`); a second signal raises :class:`TrainingStopped` at once. ``install`` only
+    from the main thread (elsewhere Python delivers no signals); ``restore`` puts the previous handlers back.
+    """
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+    def __init__(self) -> None:
+        self.signum: int | None = None
+        self.previous: dict[int, Any] = {}
+
+    def __call__(self, signum: int, frame: Any) -> None:
+        if self.signum is not None:
+            raise TrainingStopped(signum)
+        self.signum = signum
+
+    def install(self) -> StopRequest:
+        if threading.current_thread() is threading.main_thread():
+            for signum in self.SIGNALS:
+                self.previous[signum] = signal.signal(signum, self)
+        return self
+
+    def restore(self) -> None:
+        for signum, handler in self.previous.items():
+            signal.signal(signum, handler)
+        self.previous = {}
+
+
+def _is_terminal(stream: Any) -> bool:
+    isatty = getattr(stream, "isatty", None)
+    try:
+        return bool(isatty and isatty())
+    except ValueError:  # a closed stream
+        return False
+
+
+def _open_log(run_dir: Path, to_stdout: bool) -> list[logging.Handler]:
+    """Send :data:`LOG` to ``run_dir/train.log`` (appended) and, if ``to_stdout``, to stdout; returns the handlers."""
+    formatter = logging.Formatter("%(asctime)s %(message)s", datefmt="%Y-%m-%d %H:%M:%S")
+    handlers: list[logging.Handler] = [logging.FileHandler(run_dir / "train.log", encoding="utf-8")]
+    if to_stdout and sys.stdout is not None:
+        handlers.append(logging.StreamHandler(sys.stdout))  # flushed after every line
+    for handler in handlers:
+        handler.setFormatter(formatter)
+        LOG.addHandler(handler)
+    if LOG.level == logging.NOTSET or LOG.level > logging.INFO:
+        LOG.setLevel(logging.INFO)
+    return handlers
+
+
+def _close_log(handlers: list[logging.Handler]) -> None:
+    for handler in handlers:
+        LOG.removeHandler(handler)
+        handler.close()
+    handlers.clear()
 
 
 def _truncate_tensorboard(folder: Path, steps: int) -> None:
@@ -607,16 +809,22 @@ def train(
     threads: int = 1,
     args_record: dict[str, Any] | None = None,
     callbacks: Sequence[BaseCallback] = (),
+    log_interval: float = 30.0,
+    handle_signals: bool = True,
 ) -> Path:
     """Train (or resume) one run; returns its folder.
 
     Arguments as the CLI's (see :func:`main`); ``callbacks`` are extra SB3 callbacks (after the run's own
-    evaluations and checkpoints), ``args_record`` is written to ``args.yml``.
+    evaluations and checkpoints), ``args_record`` is written to ``args.yml``. The progress bar shows only when
+    stdout is a terminal; otherwise the progress lines of ``train.log`` (every ``log_interval`` seconds) go to
+    stdout too. ``handle_signals``: SIGINT/SIGTERM stop the run at the next rollout start with a checkpoint
+    (from the main thread only; see the module docstring).
 
     Raises:
-        ValueError: an invalid hyperparameter or override (before any folder is made), or overrides given
-            with ``resume``.
+        ValueError: an invalid hyperparameter or override (before any folder is made), overrides given
+            with ``resume``, or a ``timesteps`` the resumed run has reached already.
         FileNotFoundError: ``resume`` has no checkpoint that loads.
+        TrainingStopped: SIGINT or SIGTERM; the checkpoint it names resumes the run.
     """
     torch.set_num_threads(threads)
     if resume is not None:
@@ -656,6 +864,9 @@ def train(
     eval_env = make_vec_env(scenario, eval_overrides, int(resolved.get("n_eval_envs", 1)), seed=eval_seed)
     algo_class = ALGOS[algo]
     made_here = False
+    show_bar = progress_bar and _is_terminal(sys.stdout)
+    log_handlers: list[logging.Handler] = []
+    stop = StopRequest().install() if handle_signals else None
     try:
         if resume is not None:
             model, venv, state = _resume(algo_class, run_dir, venv)
@@ -678,28 +889,64 @@ def train(
                 "versions": _versions(),
             }
             _dump(run_dir / "args.yml", args_record or {})
+        remaining = total - model.num_timesteps
+        if remaining <= 0:  # before config.yml takes the new total
+            raise ValueError(f"{run_dir} is at {model.num_timesteps} agent-steps already; give a larger --timesteps")
         _dump(run_dir / "config.yml", config)
+        log_handlers = _open_log(run_dir, to_stdout=not show_bar)
+        copies = int(resolved["n_envs"])
+        rows = f"{copies} {'copy' if copies == 1 else 'copies'} × {scenario_config.n_vessels} vessels"
+        if state is None:
+            LOG.info(
+                "%s on %s, seed %d, %s: %s agent-steps, run folder %s",
+                algo,
+                scenario,
+                seed,
+                rows,
+                f"{total:,}",
+                run_dir,
+            )
+        else:
+            LOG.info(
+                "%s on %s, seed %d, %s: resumed at %s of %s agent-steps, run folder %s",
+                *(algo, scenario, seed, rows, f"{model.num_timesteps:,}", f"{total:,}", run_dir),
+            )
         model.tensorboard_log = str(run_dir / "tb")
         if isinstance(venv, VecNormalize):
             eval_env = _wrap_normalize(eval_env, resolved.get("normalize"), gamma, training=False)
         keeper = RunKeeper(
-            run_dir, eval_env, eval_seed, int(resolved.get("eval_freq", 25_000)), int(resolved.get("save_freq", 50_000))
+            run_dir,
+            eval_env,
+            eval_seed,
+            int(resolved.get("eval_freq", 25_000)),
+            int(resolved.get("save_freq", 50_000)),
+            stop=stop,
         )
         if state is not None:
             keeper.restore(state["keeper"])
             keeper.pending_log = state["log"]
             _restore(model, state)
-        remaining = total - model.num_timesteps
-        if remaining <= 0:
-            raise ValueError(f"{run_dir} is at {model.num_timesteps} agent-steps already; give a larger --timesteps")
         start = time.perf_counter()
-        model.learn(
-            total_timesteps=remaining,
-            callback=CallbackList([keeper, *callbacks]),
-            progress_bar=progress_bar,
-            reset_num_timesteps=resume is None,
-            tb_log_name=algo.upper(),
-        )
+        try:
+            model.learn(
+                total_timesteps=remaining,
+                callback=CallbackList([keeper, ProgressLog(total, log_interval, keeper), *callbacks]),
+                progress_bar=show_bar,
+                reset_num_timesteps=resume is None,
+                tb_log_name=algo.upper(),
+            )
+        except TrainingStopped as stopped:
+            if stopped.checkpoint is not None:
+                config.setdefault("training_sessions", []).append(
+                    {
+                        "agent_steps": int(stopped.steps),
+                        "seconds_this_session": round(time.perf_counter() - start, 1),
+                        "stopped_by": signal.Signals(stopped.signum).name,
+                    }
+                )
+                _dump(run_dir / "config.yml", config)
+                LOG.info("resume with: python -m training.train --resume %s", run_dir)
+            raise
         elapsed = time.perf_counter() - start
         keeper.init_callback(model)
         keeper.keep(final=True)
@@ -714,11 +961,24 @@ def train(
         }
         config.setdefault("training_sessions", []).append(timing)
         _dump(run_dir / "config.yml", config)
+        LOG.info(
+            "done: %s agent-steps, this session %s at %s agent-steps/s; model %s",
+            f"{model.num_timesteps:,}",
+            _duration(elapsed),
+            f"{timing['agent_steps_per_s_this_session'] or 0:,.0f}",
+            run_dir / "model.zip",
+        )
+        if stop is not None and stop.signum is not None:
+            LOG.info("%s came after the last rollout: the run is complete", signal.Signals(stop.signum).name)
     except BaseException:
+        _close_log(log_handlers)
         if made_here and run_dir is not None and not checkpoints(run_dir):
             shutil.rmtree(run_dir, ignore_errors=True)  # nothing to resume: leave no orphan folder
         raise
     finally:
+        if stop is not None:
+            stop.restore()
+        _close_log(log_handlers)
         venv.close()
         eval_env.close()
     return run_dir
@@ -781,13 +1041,39 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="RUN_DIR",
         help="continue a run from its newest checkpoint (takes --timesteps only)",
     )
-    parser.add_argument("--no-progress-bar", dest="progress_bar", action="store_false")
+    parser.add_argument(
+        "--no-progress-bar",
+        dest="progress_bar",
+        action="store_false",
+        help="progress lines on stdout instead of the bar (the bar shows only on a terminal anyway)",
+    )
+    parser.add_argument(
+        "--log-interval",
+        type=_seconds,
+        default=30.0,
+        metavar="SECONDS",
+        help="a progress line in train.log (and on stdout off a terminal) this often; 0: every rollout "
+        "(default: %(default)s)",
+    )
     parser.add_argument("--threads", type=positive_int, default=1, help="torch threads (default: %(default)s)")
     parser.add_argument("--verbose", "-v", type=nonnegative_int, default=0)
     return parser
 
 
+def _seconds(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number of seconds, got {text!r}") from None
+    if not math.isfinite(value) or value < 0:
+        raise argparse.ArgumentTypeError(f"expected a finite number of seconds ≥ 0, got {text!r}")
+    return value
+
+
 def main(argv: Sequence[str] | None = None) -> Path:
+    """The CLI (see the module docstring). A run stopped by SIGINT/SIGTERM exits with 130/143 after its checkpoint."""
+    if sys.stdout is not None and not _is_terminal(sys.stdout) and hasattr(sys.stdout, "reconfigure"):
+        sys.stdout.reconfigure(line_buffering=True)  # a redirected run's output shows as it is written
     parser = build_parser()
     args = parser.parse_args(argv)
     if args.resume is not None:
@@ -814,9 +1100,17 @@ def main(argv: Sequence[str] | None = None) -> Path:
             verbose=args.verbose,
             threads=args.threads,
             args_record=vars(args),
+            log_interval=args.log_interval,
         )
     except ValueError as error:
         parser.error(str(error))
+    except TrainingStopped as stopped:
+        name = signal.Signals(stopped.signum).name
+        if stopped.checkpoint is not None:
+            print(f"{name}: stopped at {stopped.steps} agent-steps, checkpoint {stopped.checkpoint}", flush=True)
+        else:
+            print(f"{name}: stopped (the newest checkpoint written, if any, is where --resume continues)", flush=True)
+        raise SystemExit(stopped.exit_code) from None
     print(f"run folder: {run_dir}")
     return run_dir
 

@@ -1,6 +1,7 @@
 # SAC hyperparameters for `python -m training.train --algo sac`, keyed by scenario (rl-baselines3-zoo layout).
 # Read with yaml.safe_load; `defaults` is deep-merged under every scenario entry. Units and the keys the train
-# script consumes are as in ppo.yml (n_timesteps, eval_freq, save_freq in agent-steps).
+# script consumes are as in ppo.yml (n_timesteps, eval_freq, save_freq in agent-steps); as there, every preset
+# trained needs an entry (`<scenario>: {}` takes the defaults) and a scenario without one is refused.
 #
 # One VecEnv step adds n_vessels × n_envs transitions, so train_freq: 1 with gradient_steps: 2 is a replay
 # ratio of 2 / 8 gradient steps per transition (SAC's usual 1 would be 4× slower per agent-step on 2 cores).
@@ -40,3 +41,13 @@ strong_current: {}
 gauss_markov: {}
 
 zuo2016: {}
+
+# The travel-time presets: the defaults, not tuned for them (the recipe that was trained on `vortex` is PPO's, ppo.yml).
+# `dataset` needs its file: --env-kwargs "current={path: coast.nc}".
+vortex: {}
+
+double_gyre: {}
+
+coastal: {}
+
+dataset: {}
