@@ -218,29 +218,29 @@ def test_a_current_just_below_u_is_accepted_and_costs_are_finite():
 
 
 @pytest.fixture(scope="module")
-def preset_envs():
-    return {name: _episode_env(name, grid_cells=16) for name in TRAVEL_TIME_PRESETS}
+def preset_envs(tmp_path_factory):
+    envs = {name: _episode_env(name, grid_cells=16) for name in TRAVEL_TIME_PRESETS}
+    pytest.importorskip("netCDF4")
+    from examples.ocean_dataset import write_dataset
+
+    path = write_dataset(tmp_path_factory.mktemp("dataset") / "coast.nc")
+    envs["dataset"] = _episode_env("dataset", grid_cells=16, current={"path": str(path)})
+    return envs
 
 
 def _at_sea(env, raw: np.ndarray) -> np.ndarray:
-    """``raw`` (n, 2) in [0, 1]² mapped into Q, points on land pushed 12 m north (off the 8 m island)."""
+    """``raw`` (n, 2) in [0, 1]² mapped into Q, the points on land left out."""
     x_min, x_max, y_min, y_max = env.config.region
     positions = np.array([x_min, y_min]) + raw * [x_max - x_min, y_max - y_min]
     current = env.config.current
-    if current.has_land:
-        for _ in range(3):
-            ashore = current.land(positions)
-            positions[ashore] += [0.0, 12.0]
-            positions[:, 1] = np.minimum(positions[:, 1], y_max)
-        positions = positions[~current.land(positions)]
-    return positions
+    return positions[~current.land(positions)] if current.has_land else positions
 
 
-@settings(max_examples=12, deadline=None)
+@settings(max_examples=16, deadline=None)
 @given(
-    scenario=st.sampled_from(TRAVEL_TIME_PRESETS),
+    scenario=st.sampled_from([*TRAVEL_TIME_PRESETS, "dataset"]),
     raw=st.lists(st.tuples(st.floats(0, 1), st.floats(0, 1)), min_size=2, max_size=8),
-    t=st.sampled_from([0.0, 137.0, 390.0]),
+    t=st.sampled_from([0.0, 137.0, 390.0, 1800.0]),
 )
 def test_h_is_finite_positive_and_never_lower_with_a_vessel_removed(preset_envs, scenario, raw, t):
     env = preset_envs[scenario]
