@@ -40,7 +40,8 @@ left as it is, its rows of ``obs`` are its last observation, and it is marked in
 would feed a learner steps that never happened.
 
 Partial resets, in either mode: ``env.reset_at(indices, seed=None)`` starts a new episode in the copies
-``indices`` (an int, a list or int array of distinct copies, or a (B,) bool mask) and returns their first
+``indices`` (an int, a list, range or int array of distinct copies, or a (B,) bool mask; B integers that are
+all 0 or 1, such as ``[1, 0]`` for B = 2, are refused as ambiguous: a mask must be of bools) and returns their first
 observations (len(indices), n, obs_dim), in the order given; the other copies are not touched (their
 state, clocks and generators are bit for bit as they were). ``seed`` None continues each copy's generator;
 an int s seeds the j-th listed copy with s + j (so a copy reset with ``seed=s`` starts as copy 0 of a
@@ -83,7 +84,7 @@ from flowcov_env.simulation import InputTypeError, Simulation, real_array, valid
 
 FloatArray = NDArray[np.float64]
 Seeds = int | Sequence[int | None] | None
-Indices = int | Sequence[int] | Sequence[bool] | NDArray[np.integer] | NDArray[np.bool_]
+Indices = int | range | Sequence[int] | Sequence[bool] | NDArray[np.integer] | NDArray[np.bool_]
 
 __all__ = ["BatchedFlowCoverageEnv"]
 
@@ -157,8 +158,10 @@ class BatchedFlowCoverageEnv:
         return self.simulation.observe(), self.infos()
 
     def reset_at(self, indices: Indices, seed: Seeds = None) -> NDArray[np.float32]:
-        """Start a new episode in the copies ``indices`` (an int, distinct ints, or a (B,) bool mask) and return
-        their first observations (len(indices), n, obs_dim) in that order; the other copies are untouched.
+        """Start a new episode in the copies ``indices`` (an int, distinct ints, a range, or a (B,) bool mask) and
+        return their first observations (len(indices), n, obs_dim) in that order; the other copies are untouched.
+        B integers all 0 or 1 (``[1, 0]`` for B = 2: copies 1 and 0, or the mask of copy 0?) are refused; pass a
+        bool mask (``np.array([True, False])``), a range, or fewer than B copy numbers.
         ``seed``: None continues each copy's generator, an int s seeds the j-th listed copy with s + j, a list
         gives one seed (or None) per listed copy.
 
@@ -205,8 +208,9 @@ class BatchedFlowCoverageEnv:
         expected = f"an int, a list of distinct ints in [0, {B}) or a ({B},) bool mask"
         if isinstance(indices, (bool, np.bool_)):
             raise InputTypeError(f"indices must be {expected}, got a bool")
+        unambiguous = isinstance(indices, range)  # a range, like one int, is never a mask
         if isinstance(indices, (int, np.integer)):
-            indices = [indices]
+            indices, unambiguous = [indices], True
         try:
             array = np.asarray(indices)
         except (TypeError, ValueError) as error:
@@ -222,6 +226,14 @@ class BatchedFlowCoverageEnv:
                 raise ValueError(f"a bool mask of indices must have shape ({B},), got {array.shape}")
             return np.flatnonzero(array)
         copies = array.astype(np.int64)
+        if not unambiguous and copies.shape == (B,) and np.all((copies == 0) | (copies == 1)):
+            numbers = "the int 0" if B == 1 else f"a range or a list of fewer than {B} of them"
+            raise ValueError(
+                f"indices {copies.tolist()} are ambiguous for B = {B}: {B} integers all 0 or 1 read as copy numbers "
+                f"(copies {copies.tolist()}) or as a 0/1 mask (copies {np.flatnonzero(copies).tolist()}); pass a bool "
+                f"mask for a mask (np.array({copies.astype(bool).tolist()}), or indices.astype(bool)), or the copy "
+                f"numbers as {numbers}"
+            )
         if copies.min() < 0 or copies.max() >= B:
             raise ValueError(f"indices must be in [0, {B}), got {copies.tolist()}")
         if np.unique(copies).size != copies.size:
@@ -248,8 +260,8 @@ class BatchedFlowCoverageEnv:
         if not self.autoreset and self._ended.any():
             ended = np.flatnonzero(self._ended).tolist()
             raise RuntimeError(
-                f"copies {ended} have ended their episodes and autoreset=False: call reset_at({ended}) "
-                "(or reset()) before step()"
+                f"copies {ended} have ended their episodes and autoreset=False: call reset_at(env.ended) (the bool "
+                "mask of them) or reset() before step()"
             )
         B, n = self.num_envs, self.n_agents
         action = validate_action_array(actions, (B, n, 2), self.possible_agents)

@@ -321,7 +321,9 @@ class FlowCoverageEnv(ParallelEnv):
 
     def render(self, mode: str | None = None) -> NDArray[np.uint8] | None:
         """An RGB frame (``"rgb_array"``), a drawn window (``"human"``, returns None); with ``render_mode=None``
-        a warning and None, as gymnasium's environments do.
+        a warning and None, as gymnasium's environments do. ``"human"`` without a display (matplotlib falls back
+        to its ``agg`` backend, which opens no window) warns once, at the first frame, and returns None: use
+        ``"rgb_array"`` for the frames.
 
         ``mode`` is what wrappers of the older API pass (RLlib's ``ParallelPettingZooEnv.render()`` passes the
         env's own ``render_mode``): None or the env's ``render_mode``; the mode is fixed at construction.
@@ -345,6 +347,14 @@ class FlowCoverageEnv(ParallelEnv):
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None
+
+    def __getstate__(self) -> dict[str, Any]:
+        """What ``pickle`` and ``copy.deepcopy`` keep: everything but the renderer (a matplotlib figure, which
+        neither can copy), made again by the next :meth:`render`. The copy continues the episode bit for bit.
+        """
+        state = self.__dict__.copy()
+        state["_renderer"] = None
+        return state
 
     # ------------------------------------------------------------------ public analysis API
     @property

@@ -45,6 +45,8 @@ __all__ = [
     "LAND_RGB",
     "draw_coverage",
     "CoverageRenderer",
+    "NO_DISPLAY_WARNING",
+    "display_available",
     "ocean_colormap",
     "speed_colormap",
     "arrow_lattice",
@@ -62,6 +64,50 @@ ARROWS_PER_SIDE = 14
 
 #: The colour of land, uint8 RGB (a sand tint, far from every cell tint and from the speed map's greens).
 LAND_RGB: tuple[int, int, int] = (222, 207, 168)
+
+#: The warning of a ``render_mode="human"`` env whose matplotlib backend opens no window (``{backend}``).
+NO_DISPLAY_WARNING = (
+    "render_mode='human' but there is no display: matplotlib's backend is {backend!r}, which opens no window "
+    "(no DISPLAY/WAYLAND_DISPLAY, or MPLBACKEND set to a non-interactive backend), so render() shows nothing and "
+    "returns None. Use render_mode='rgb_array' to get each frame as an array from render() (uint8 H×W×3), or run "
+    "where there is a display (MPLBACKEND=TkAgg or QtAgg) to watch the window."
+)
+
+
+def _outside() -> int:
+    """The ``stacklevel`` of the first frame outside this package, from the caller of this function's caller."""
+    import os
+    import sys
+
+    package = os.path.dirname(os.path.abspath(__file__))
+    frame, level = sys._getframe(2), 2
+    while frame is not None and os.path.abspath(frame.f_code.co_filename).startswith(package + os.sep):
+        frame, level = frame.f_back, level + 1
+    return level
+
+
+def _backend_name() -> str:
+    import matplotlib
+
+    return str(matplotlib.get_backend()).lower()
+
+
+def display_available() -> bool:
+    """Whether matplotlib's pyplot backend draws windows (with no display pyplot falls back to ``agg``, which
+    only draws into memory; an interactive or notebook backend counts as a display).
+    """
+    import matplotlib.pyplot  # noqa: F401 - resolves the backend pyplot would use
+
+    try:
+        from matplotlib.backends import BackendFilter, backend_registry
+
+        non_interactive = set(backend_registry.list_builtin(BackendFilter.NON_INTERACTIVE))
+    except ImportError:  # matplotlib < 3.9
+        from matplotlib import rcsetup
+
+        non_interactive = {name.lower() for name in rcsetup.non_interactive_bk}
+    return _backend_name() not in non_interactive
+
 
 #: matplotlib's nearest stand-ins for the cmocean maps used here, when cmocean is not installed.
 _FALLBACK_COLORMAPS = {"speed": "YlGn", "dense": "PuBu", "amp": "Reds", "deep": "YlGnBu", "balance": "RdBu_r"}
@@ -603,6 +649,10 @@ class CoverageRenderer:
             self._figure = plt.figure(figsize=(size_inches, size_inches), dpi=dpi)
         self._env = env
         self._interactive = interactive
+        #: whether frames reach a window: ``interactive`` and matplotlib's backend opens windows
+        self.shows_window = interactive and display_available()
+        if interactive and not self.shows_window:
+            warnings.warn(NO_DISPLAY_WARNING.format(backend=_backend_name()), UserWarning, stacklevel=_outside())
         self._track_length = track_length
         self._background: Any = None
         grid = env.grid
@@ -784,7 +834,7 @@ class CoverageRenderer:
             for artist in self._dynamic:
                 artist.draw(renderer)
         frame = np.asarray(canvas.buffer_rgba())[..., :3].copy()
-        if self._interactive:
+        if self.shows_window:  # no window without a display: nothing to show nor to pace
             import matplotlib.pyplot as plt
 
             if plt.fignum_exists(self._figure.number):

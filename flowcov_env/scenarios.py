@@ -124,6 +124,19 @@ CURRENT_SPEED_WARNING = 0.9
 #: a few times a survey craft's speed; beyond this the vessels are flotsam and the numbers only overflow.
 CURRENT_SPEED_LIMIT = 10.0
 
+#: Q's sides (x_max − x_min, y_max − y_min) must each lie in [REGION_MIN_SIDE, REGION_MAX_SIDE] m, and its
+#: coordinates within ±REGION_MAX_COORDINATE m: a region below a metre is smaller than the vessels, one above
+#: 1000 km is no longer flat (the model's Q is a plane), and beyond 10⁹ m the grid's spacing is lost in the
+#: coordinates' rounding.
+REGION_MIN_SIDE = 1.0
+REGION_MAX_SIDE = 1.0e6
+REGION_MAX_COORDINATE = 1.0e9
+
+#: Most aspect ratio of Q (longer side / shorter side): the grid has ``grid_cells`` points along each side, so a
+#: thinner Q has cells that many times longer than wide, which the partition's stencils and the travel-time
+#: graph do not resolve (a degenerate Q exhausts memory).
+REGION_MAX_ASPECT = 1000.0
+
 
 @dataclass(frozen=True)
 class WaypointConfig:
@@ -166,7 +179,9 @@ class ScenarioConfig:
         name: preset name.
         n_vessels: number of vessels n (≥ 1).
         region: Q = (x_min, x_max, y_min, y_max), m; with a gridded current, within its data (by default its
-            region, when the current is replaced by gridded data: see the module docstring).
+            region, when the current is replaced by gridded data: see the module docstring). Each side in
+            [``REGION_MIN_SIDE``, ``REGION_MAX_SIDE``] = [1 m, 1000 km], the longer at most ``REGION_MAX_ASPECT``
+            (1000) times the shorter, the coordinates within ±``REGION_MAX_COORDINATE`` (10⁹) m.
         grid_cells: grid points per side of Q used for every integral (≥ 8).
         vessel: vessel model and actuator limits (:class:`VesselParams`).
         parameter_spread: each coefficient of each vessel is scaled by U(1 − s, 1 + s) per episode, 0 ≤ s < 1.
@@ -240,6 +255,7 @@ class ScenarioConfig:
         require(self, self.n_vessels >= 1, "n_vessels", "an integer ≥ 1")
         x_min, x_max, y_min, y_max = self.region
         require(self, x_max > x_min and y_max > y_min, "region", "(x_min, x_max, y_min, y_max) with max > min, in m")
+        self._check_region_shape()
         require(self, 8 <= self.grid_cells <= 1024, "grid_cells", "an integer in [8, 1024]")
         require(self, 0.0 <= self.parameter_spread < 1.0, "parameter_spread", "in [0, 1)")
         require(self, self.control_period > 0, "control_period", "> 0 s")
@@ -312,6 +328,32 @@ class ScenarioConfig:
             horizon = self.episode_duration + math.hypot(x_max - x_min, y_max - y_min) / self.metric.speed
         self._check_current_is_finite(horizon)
 
+    def _check_region_shape(self) -> None:
+        """Refuse a Q too small, too large, too far from the origin or too thin (``REGION_*``), naming ``region``."""
+        x_min, x_max, y_min, y_max = self.region
+        width, height = x_max - x_min, y_max - y_min
+        sides = f"sides {width:.6g} m × {height:.6g} m"
+        require(
+            self,
+            max(abs(x_min), abs(x_max), abs(y_min), abs(y_max)) <= REGION_MAX_COORDINATE,
+            "region",
+            f"within ±{REGION_MAX_COORDINATE:g} m of the origin (REGION_MAX_COORDINATE; shift Q's coordinates)",
+        )
+        require(
+            self,
+            REGION_MIN_SIDE <= min(width, height) and max(width, height) <= REGION_MAX_SIDE,
+            "region",
+            f"(x_min, x_max, y_min, y_max) with each side in [{REGION_MIN_SIDE:g}, {REGION_MAX_SIDE:g}] m "
+            f"(REGION_MIN_SIDE, REGION_MAX_SIDE), {sides}",
+        )
+        require(
+            self,
+            max(width, height) <= REGION_MAX_ASPECT * min(width, height),
+            "region",
+            f"at most {REGION_MAX_ASPECT:g} times longer than wide (REGION_MAX_ASPECT), {sides} "
+            f"(an aspect ratio of {max(width, height) / min(width, height):.6g})",
+        )
+
     def _check_gridded_data(self, current: GriddedCurrent) -> None:
         """Refuse a Q outside the data of the gridded ``current`` (its nodes) and an episode past its last sample."""
         x0, x1, y0, y1 = current.extent
@@ -340,7 +382,7 @@ class ScenarioConfig:
             self,
             speed <= top_speed,
             "metric.speed",
-            f"≤ the hull's top speed through the water, {top_speed:.3g} m/s (vessel.thrust_max / vessel.d_u, "
+            f"≤ the hull's top speed through the water, {float(top_speed)!r} m/s (vessel.thrust_max / vessel.d_u, "
             f"nominal), in m/s",
             speed,
         )

@@ -98,7 +98,7 @@ BAD_OVERRIDES = [
         "default",
         {"metric": {"speed": 2.0}, "current": {"kind": "constant", "velocity_xy": (1.5, 0.0)}},
         ValueError,
-        "metric.speed must be ≤ the hull's top speed through the water, 1.39 m/s",
+        "metric.speed must be ≤ the hull's top speed through the water, 1.3888888888888888 m/s",
     ),
     ("default", {"current": {"kind": "constant", "velocity_xy": (1.0, 0.0)}}, ValueError, "metric.speed = 1.0 m/s"),
     # beaten only after the episode, during a trip started near its end: 0.84 m/s at 400 s, 1.95 m/s at 930 s
@@ -117,8 +117,8 @@ def test_bad_override_is_refused_naming_its_path(
 
 
 def test_the_top_speed_refusal_names_both_speeds() -> None:
-    """U = 2 m/s on CyberShip II (1.39 m/s at full thrust) is refused with both numbers."""
-    with pytest.raises(ValueError, match=r"metric\.speed must be ≤ .*1\.39 m/s.*got 2\.0$"):
+    """U = 2 m/s on CyberShip II (1.39 m/s at full thrust) is refused with both numbers, the bound in full."""
+    with pytest.raises(ValueError, match=r"metric\.speed must be ≤ .*1\.3888888888888888 m/s.*got 2\.0$"):
         make_scenario("default", metric={"speed": 2.0}, current={"kind": "constant", "velocity_xy": (1.5, 0.0)})
 
 

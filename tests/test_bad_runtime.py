@@ -23,6 +23,7 @@ from flowcov_env.env import FlowCoverageEnv, InputTypeError
 N_SMALL = 3
 SMALL: dict[str, Any] = {"scenario": "still_water", "grid_cells": 16, "n_vessels": N_SMALL}
 POINTS = np.zeros((3, 2))
+TOP_SPEED = 1.3888888888888888  # CyberShip II's thrust_max / d_u, m/s, in full
 NAN_POINTS = np.full((3, 2), np.nan)
 
 
@@ -35,11 +36,17 @@ def envs() -> dict[str, Any]:
     ready.reset(seed=0)
     bready = BatchedFlowCoverageEnv(2, **SMALL)
     bready.reset(seed=0)
+    bready3 = BatchedFlowCoverageEnv(3, **SMALL)
+    bready3.reset(seed=0)
+    drawn = parallel_env(render_mode="rgb_array", **SMALL)
+    drawn.reset(seed=0)
     return {
         "fresh": parallel_env(render_mode="rgb_array", **SMALL),
         "ready": ready,
+        "drawn": drawn,
         "bfresh": BatchedFlowCoverageEnv(2, **SMALL),
         "bready": bready,
+        "bready3": bready3,
         "none": None,
     }
 
@@ -207,7 +214,102 @@ ROWS: list[Row] = [
         r"positions\[1\] contains NaN",
     ),
     ("statistics of complex", "ready", lambda e: e.partition_statistics(POINTS + 0j), TypeError, "positions.*complex"),
+    # ---------------------------------------------------------------- regions Q (a degenerate Q exhausted memory)
+    *[
+        (f"region {name}", "none", lambda _, s=scenario, r=region: region_env(s, r), ValueError, message)
+        for name, scenario, region, message in [
+            ("1e-9 m high (coastal)", "coastal", (0, 60, 0, 1e-9), r"region must be .*each side in \[1, 1e\+06\] m"),
+            ("1e-12 m wide (double_gyre)", "double_gyre", (0, 1e-12, 0, 60), r"region .*sides 1e-12 m × 60 m"),
+            ("of zero width", "vortex", (0, 0, 0, 60), r"region must be .*max > min"),
+            ("of zero height", "default", (0, 60, 5, 5), r"region must be .*max > min"),
+            ("upside down", "coastal", (0, 60, 60, 0), r"region must be .*max > min"),
+            ("with x_max negative", "default", (0, -60, 0, 60), r"region .*max > min"),
+            ("with an infinite side", "vortex", (0, np.inf, 0, 60), r"region\[1\]"),
+            ("from -inf", "default", (-np.inf, 0, 0, 60), r"region\[0\]"),
+            ("with NaN", "double_gyre", (0, 60, np.nan, 60), r"region\[2\]"),
+            ("1000.5 times wider than high", "vortex", (0, 2001, 0, 2), r"region must be at most 1000 times longer"),
+            ("1000.5 times higher than wide", "default", (0, 2, 0, 2001), r"region .*aspect ratio of 1000\.5"),
+            ("of 1e4 m × 1 m (zuo2016)", "zuo2016", (0, 1e4, 0, 1), r"region .*REGION_MAX_ASPECT"),
+            ("of 0.5 m × 0.5 m", "default", (0, 0.5, 0, 0.5), r"region .*REGION_MIN_SIDE"),
+            ("of 1 mm × 1 mm (vortex)", "vortex", (0, 1e-3, 0, 1e-3), r"region .*sides 0\.001 m × 0\.001 m"),
+            ("of 60 m × 0.9 m", "coastal", (0, 60, 0, 0.9), r"region .*each side in"),
+            ("of 2000 km × 2000 km", "default", (0, 2e6, 0, 2e6), r"region .*REGION_MAX_SIDE"),
+            ("of 1e9 m × 1e7 m", "double_gyre", (0, 1e9, 0, 1e7), r"region .*each side in"),
+            ("10¹⁰ m from the origin", "default", (1e10, 1e10 + 60, 0, 60), r"region must be within ±1e\+09 m"),
+            ("at y = -1e12", "coastal", (0, 60, -1e12, -1e12 + 60), r"region .*REGION_MAX_COORDINATE"),
+        ]
+    ],
+    (
+        "batched region 1e-9 m high",
+        "none",
+        lambda _: BatchedFlowCoverageEnv(2, scenario="coastal", grid_cells=16, region=(0, 60, 0, 1e-9)),
+        ValueError,
+        r"scenario 'coastal': region must be",
+    ),
+    # ---------------------------------------------------------------- metric.speed above the hull's: the exact bound
+    (
+        "travel-time speed 1.39",
+        "none",
+        lambda _: parallel_env(scenario="vortex", grid_cells=16, metric={"speed": 1.39}),
+        ValueError,
+        r"metric\.speed must be ≤ .*1\.3888888888888888 m/s .*got 1\.39$",
+    ),
+    (
+        "warped speed 1.39",
+        "none",
+        lambda _: parallel_env(scenario="default", grid_cells=16, metric={"speed": 1.39}),
+        ValueError,
+        r"1\.3888888888888888 m/s .*got 1\.39$",
+    ),
+    (
+        "speed one ulp above the hull's",
+        "none",
+        lambda _: parallel_env(
+            scenario="coastal", grid_cells=16, metric={"speed": np.nextafter(1.3888888888888888, 2)}
+        ),
+        ValueError,
+        r"1\.3888888888888888 m/s .*got 1\.388888888888889$",
+    ),
+    # ---------------------------------------------------------------- reset_at: a 0/1 int mask is ambiguous
+    ("reset_at int mask [1, 0]", "bready", lambda e: e.reset_at(np.array([1, 0])), ValueError, "ambiguous.*bool mask"),
+    ("reset_at int list [0, 1]", "bready", lambda e: e.reset_at([0, 1]), ValueError, r"ambiguous for B = 2.*\[1\]"),
+    ("reset_at int mask [1, 1]", "bready", lambda e: e.reset_at(np.array([1, 1])), ValueError, r"mask \(copies \[0, 1"),
+    ("reset_at int mask [0, 0]", "bready", lambda e: e.reset_at([0, 0]), ValueError, r"np\.array\(\[False, False\]"),
+    ("reset_at uint8 mask", "bready", lambda e: e.reset_at(np.uint8([1, 0])), ValueError, "ambiguous"),
+    ("reset_at (True, 0)", "bready", lambda e: e.reset_at((True, 0)), ValueError, "ambiguous"),
+    (
+        "reset_at int mask of 3",
+        "bready3",
+        lambda e: e.reset_at([1, 0, 1]),
+        ValueError,
+        r"ambiguous for B = 3.*\[0, 2\]",
+    ),
+    ("reset_at short bool mask", "bready", lambda e: e.reset_at(np.array([True])), ValueError, r"shape \(2,\)"),
+    ("reset_at long bool mask", "bready", lambda e: e.reset_at([True, False, True]), ValueError, r"shape \(2,\), got"),
+    ("reset_at 2-D bool mask", "bready", lambda e: e.reset_at(np.ones((2, 1), bool)), ValueError, "shape"),
+    ("reset_at index 2 of 2", "bready", lambda e: e.reset_at([2]), ValueError, r"in \[0, 2\), got \[2\]"),
+    ("reset_at int 5", "bready", lambda e: e.reset_at(5), ValueError, r"in \[0, 2\), got \[5\]"),
+    ("reset_at index -1", "bready", lambda e: e.reset_at([-1]), ValueError, r"in \[0, 2\)"),
+    ("reset_at duplicates", "bready3", lambda e: e.reset_at([2, 2]), ValueError, r"distinct, got \[2, 2\]"),
+    ("reset_at floats", "bready", lambda e: e.reset_at([0.0, 1.0]), TypeError, "dtype float64"),
+    ("reset_at a float", "bready", lambda e: e.reset_at(1.0), TypeError, "indices must be"),
+    ("reset_at a string", "bready", lambda e: e.reset_at("0"), TypeError, "indices must be"),
+    ("reset_at None", "bready", lambda e: e.reset_at(None), TypeError, "indices must be"),
+    ("reset_at a bool", "bready", lambda e: e.reset_at(True), TypeError, "got a bool"),
+    # ---------------------------------------------------------------- render modes
+    ("render mode 'Human'", "none", lambda _: parallel_env(render_mode="Human", **SMALL), ValueError, "'Human'"),
+    ("render mode 'rgb'", "none", lambda _: parallel_env(render_mode="rgb", **SMALL), ValueError, r"one of \['human'"),
+    ("render mode 'ansi'", "none", lambda _: parallel_env(render_mode="ansi", **SMALL), ValueError, "render_mode"),
+    ("render mode bytes", "none", lambda _: parallel_env(render_mode=b"human", **SMALL), TypeError, "bytes"),
+    ("render mode list", "none", lambda _: parallel_env(render_mode=["human"], **SMALL), TypeError, "list"),
+    ("render(mode=human) of arrays", "drawn", lambda e: e.render("human"), ValueError, "fixed at construction"),
+    ("render(mode=...) of no mode", "ready", lambda e: e.render("rgb_array"), ValueError, "render_mode=None"),
 ]
+
+
+def region_env(scenario: str, region: tuple[float, float, float, float]) -> FlowCoverageEnv:
+    """The env of ``scenario`` over ``region``, on a small grid and a short episode."""
+    return parallel_env(scenario=scenario, grid_cells=16, max_cycles=5, region=region)
 
 
 @pytest.mark.parametrize(("target", "call", "error", "message"), [row[1:] for row in ROWS], ids=[r[0] for r in ROWS])
@@ -220,7 +322,7 @@ def test_bad_input_is_refused_naming_it(
 
 def test_the_table_is_long_and_refusals_leave_the_state_alone(envs: dict[str, Any]) -> None:
     assert len(ROWS) >= 25
-    for name in ("ready", "bready"):
+    for name in ("ready", "bready", "bready3"):
         env = envs[name]
         assert np.all(env.cycle == 0) and np.all(env.time == 0.0)
     assert envs["ready"].tracks.shape == (1, 3, 2)
@@ -326,3 +428,19 @@ def test_an_episode_that_cannot_start_finite_is_refused(monkeypatch: pytest.Monk
     with pytest.raises(RuntimeError, match=r"reset\(\) before state\(\)"):
         env.state()
     assert env.agents == []
+
+
+def test_the_torch_wrapper_refuses_an_int_mask_and_takes_a_bool_one() -> None:
+    torch = pytest.importorskip("torch")
+    from flowcov_env.torch_env import TorchBatchedEnv
+
+    env = TorchBatchedEnv(2, **SMALL)
+    env.reset(seed=0)
+    env.step(torch.zeros(2, N_SMALL, 2))
+    for ambiguous in (torch.tensor([1, 0]), torch.tensor([0, 1], dtype=torch.int32), [1, 0]):
+        with pytest.raises(ValueError, match="ambiguous for B = 2.*bool mask"):
+            env.reset_at(ambiguous)
+    assert env.env.cycle.tolist() == [1, 1]  # refused: nothing was reset
+    assert env.reset_at(torch.tensor([True, False])).shape == (1, N_SMALL, env.observation_dim)
+    assert env.env.cycle.tolist() == [0, 1]
+    assert env.reset_at(range(2)).shape[0] == 2 and env.reset_at(torch.tensor([1])).shape[0] == 1
