@@ -32,7 +32,9 @@ that asks for it without imageio is refused before anything runs (pass ``--no-an
 Bad arguments exit with status 2 and a message naming the option. An episode with a NaN or infinite cost,
 effort or distance is a failure of its policy, never a number in the table, and makes the CLI exit 1 (as
 does a failure of any policy but random); a NaN or infinite H_CVT reference stops the run with status 1.
-Worker processes end with the evaluation, killed or not (:func:`baselines.workers.worker_pool`).
+Worker processes end with the evaluation, killed or not, start from a fork server (safe whatever numba threading
+layer ran here before) and a worker stuck on an episode stops the run with an error naming it
+(:func:`baselines.workers.worker_pool`).
 
 Definitions (all per episode, then over seeds):
 
@@ -72,7 +74,6 @@ import pickle
 import sys
 import time
 from collections.abc import Callable, Mapping, Sequence
-from concurrent.futures import as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -359,8 +360,11 @@ def collect_records(
     )
     if todo:
         with worker_pool(workers) as pool:
-            futures = {pool.submit(run_episode, *job): job for job in todo}
-            for future in as_completed(futures):
+            futures = {
+                pool.submit(run_episode, *job, label=f"episode of {job[2]} on {job[0]!r}, seed {job[3]}"): job
+                for job in todo
+            }
+            for future in pool.as_completed(futures):
                 record = future.result()
                 _store(cache, futures[future], record)
                 records.append(record)
@@ -449,8 +453,9 @@ def solve_references(
         futures = {}
         for key, task in tasks.items():
             starts = np.stack(warm[key]) if key in warm else None
-            futures[pool.submit(solve_reference, task, restarts, iterations, starts, 0, True)] = key
-        for future in as_completed(futures):
+            label = f"H_CVT reference of {scenario!r} at t = {task.t:g} s"
+            futures[pool.submit(solve_reference, task, restarts, iterations, starts, 0, True, label=label)] = key
+        for future in pool.as_completed(futures):
             solved[futures[future]] = future.result()
             bar.update()
     bar.close()

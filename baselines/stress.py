@@ -23,7 +23,6 @@ import math
 import os
 import sys
 import time
-from concurrent.futures import as_completed
 from pathlib import Path
 from typing import Any
 
@@ -129,8 +128,10 @@ def main(argv: list[str] | None = None) -> int:
     rows = []
     started = time.perf_counter()
     with worker_pool(args.workers) as pool:
-        futures = [pool.submit(stress_episode, *job) for job in jobs]
-        for future in tqdm(as_completed(futures), total=len(futures), desc="stress", unit="ep"):
+        futures = [
+            pool.submit(stress_episode, *job, label=f"stress episode on {job[0]!r}, seed {job[1]}") for job in jobs
+        ]
+        for future in tqdm(pool.as_completed(futures), total=len(futures), desc="stress", unit="ep"):
             rows.append(future.result())
     rows.sort(key=lambda r: (scenarios.index(r["scenario"]), r["seed"]))
     args.out.mkdir(parents=True, exist_ok=True)

@@ -344,11 +344,15 @@ def _start_evaluation(tmp_path: Path) -> tuple[subprocess.Popen, list[psutil.Pro
         "--out",
         str(tmp_path / "out"),
     ]
+    from baselines.workers import START_METHOD
+
     parent = subprocess.Popen(command, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    # the resource tracker, the fork server (when the workers start from one) and the 2 workers
+    expected = 2 + (2 if START_METHOD == "forkserver" else 1)
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline:
         children = psutil.Process(parent.pid).children(recursive=True)
-        if len(children) >= 2:
+        if len(children) >= expected:
             time.sleep(0.5)  # let them reach their initializer
             return parent, psutil.Process(parent.pid).children(recursive=True)
         assert parent.poll() is None, "the evaluation ended before its workers started"
@@ -389,20 +393,79 @@ def test_workers_end_with_their_parent(tmp_path, how) -> None:
 
 
 # ---------------------------------------------------------------------------------------- the soak script
+def _ocean_extra() -> bool:
+    try:
+        import netCDF4  # noqa: F401
+        import xarray  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
 def test_the_soak_script_runs_every_preset_and_mode(capsys) -> None:
     from benchmarks import soak
-    from flowcov_env.scenarios import ACTION_MODES, SCENARIOS
+    from flowcov_env.scenarios import ACTION_MODES, DATA_SCENARIOS, SCENARIOS
 
     status = soak.main(
-        ["--steps", "450", "--batch", "3", "--grid-cells", "16", "--max-cycles", "4", "--single-share", "0.3"]
+        ["--steps", "480", "--batch", "3", "--grid-cells", "16", "--max-cycles", "4", "--single-share", "0.3"]
     )
     printed = capsys.readouterr().out
     assert status == 0, printed
+    presets = [*SCENARIOS, *(DATA_SCENARIOS if _ocean_extra() else [])]  # the dataset preset on the example data
+    assert {"vortex", "double_gyre", "coastal"} <= set(presets)
     table = [line for line in printed.splitlines() if line.startswith("| ") and "---" not in line][1:]
-    assert len(table) == 2 * len(SCENARIOS) * len(ACTION_MODES) + 1
+    assert len(table) == 2 * len(presets) * len(ACTION_MODES) + 1
     assert {(cells[1].strip(), cells[2].strip()) for cells in (row.split("|") for row in table[:-1])} == {
-        (s, m) for s in SCENARIOS for m in ACTION_MODES
+        (s, m) for s in presets for m in ACTION_MODES
     }
     total = table[-1].split("|")
-    assert "total" in total[1] and int(total[4].replace(",", "")) >= 450 and total[8].strip() == "0"
+    assert "total" in total[1] and int(total[4].replace(",", "")) >= 480 and total[8].strip() == "0"
+    assert total[10].strip() == "0"  # no vessel on land (coastal, dataset)
     assert soak.count_nonfinite({"a": [1.0, np.array([np.nan, np.inf, 2.0])], "b": "text", "c": True}) == 2
+
+
+def test_the_soak_selects_the_travel_time_presets_and_a_dataset_file(tmp_path, capsys) -> None:
+    pytest.importorskip("xarray")
+    pytest.importorskip("netCDF4")
+    from benchmarks import soak
+    from examples.ocean_dataset import write_dataset
+
+    path = write_dataset(tmp_path / "coast.nc")
+    argv = ["--scenarios", "travel_time", "--modes", "velocity", "--dataset", str(path), "--steps", "40"]
+    assert soak.main([*argv, "--batch", "2", "--grid-cells", "16", "--max-cycles", "3", "--single-share", "0.5"]) == 0
+    rows = [line.split("|") for line in capsys.readouterr().out.splitlines() if line.startswith("| ")][2:-1]
+    assert {cells[1].strip() for cells in rows} == {"double_gyre", "vortex", "coastal", "dataset"}
+    assert soak.travel_time_scenarios() == ["double_gyre", "vortex", "coastal", "dataset"]
+
+
+SOAK_ROWS = [
+    (["--scenarios", "atlantis"], ["--scenarios", "atlantis", "travel_time"]),
+    (["--scenarios", ""], ["--scenarios", "empty"]),
+    (["--scenarios", "vortex,,coastal"], ["--scenarios", "empty"]),
+    (["--scenarios", "travel-time"], ["--scenarios", "travel-time"]),
+    (["--modes", "paddle"], ["--modes", "paddle"]),
+    (["--dataset", "/no/such/coast.nc", "--scenarios", "dataset"], ["--dataset", "no such file"]),
+    (["--seconds", "0"], ["--seconds", "> 0"]),
+    (["--seconds", "nan"], ["--seconds"]),
+    (["--steps", "0"], ["--steps"]),
+    (["--single-share", "1.5"], ["--single-share", "between 0 and 1"]),
+]
+
+
+@pytest.mark.parametrize(("argv", "names"), SOAK_ROWS, ids=[" ".join(a) for a, _ in SOAK_ROWS])
+def test_the_soak_refuses_bad_arguments_by_name(capsys, argv, names) -> None:
+    from benchmarks import soak
+
+    _refused(soak.main, argv, capsys, *names)
+
+
+def test_the_soak_without_the_ocean_extra_leaves_the_dataset_out_or_refuses_it(monkeypatch, capsys) -> None:
+    from benchmarks import soak
+
+    monkeypatch.setitem(sys.modules, "xarray", None)  # a plain install: the example dataset cannot be written
+    _refused(soak.main, ["--scenarios", "dataset"], capsys, "--scenarios dataset", "ocean extra", "--dataset")
+    quick = ["--modes", "thrust", "--single-share", "1", "--grid-cells", "16", "--max-cycles", "2"]
+    for group in ([], ["--scenarios", "all"], ["--scenarios", "travel_time"]):  # a group goes on without it
+        status = soak.main([*group, *quick, "--steps", "9"])
+        printed = capsys.readouterr().out
+        assert status == 0 and "leaving out dataset" in printed and "| dataset |" not in printed
