@@ -53,7 +53,8 @@ from flowcov_env.currents import (
 )
 from flowcov_env.density import DensityConfig
 from flowcov_env.gridded import GriddedCurrent, GriddedDataError, GriddedSource
-from flowcov_env.partition import MetricConfig
+from flowcov_env.partition import Grid, MetricConfig
+from flowcov_env.partition.reach import SAMPLE_BUDGET_BYTES, sample_bytes
 from flowcov_env.validation import (
     FieldError,
     FieldTypeError,
@@ -412,6 +413,17 @@ class ScenarioConfig:
                 f"{peak:.6g} m/s{where} within the episode and the longest trip ({horizon:.6g} s): the travel-time "
                 "metric needs ‖w‖ < U over Q (raise metric.speed up to the hull's top speed, or weaken the current)",
                 "metric.speed",
+            )
+        grid = Grid(self.region, self.grid_cells, self.grid_cells)
+        reach = self.metric.reach_config(steady=self.current.is_steady)
+        needed = sample_bytes(self.current, grid, speed, reach, self.episode_duration)
+        if needed > SAMPLE_BUDGET_BYTES:
+            raise FieldValueError(
+                f"{self._field_label}metric.time_step: the travel-time search would hold {needed / 2**20:.4g} MiB of "
+                f"current samples per copy (the episode and a crossing of Q at U on a {self.grid_cells}² grid, "
+                f"metric.time_step = {reach.time_step}), more than {SAMPLE_BUDGET_BYTES / 2**20:g} MiB: raise "
+                "metric.time_step, or shrink region or grid_cells",
+                "metric.time_step",
             )
 
     def _sampled_peak(self, horizon: float) -> tuple[float, NDArray[np.float64], float]:

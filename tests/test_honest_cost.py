@@ -255,3 +255,17 @@ def test_h_is_finite_positive_and_never_lower_with_a_vessel_removed(preset_envs,
     reduced[np.arange(n), np.arange(n)] = positions[(np.arange(n) + 1) % n]
     without = _statistics(env, reduced, t).total_cost
     assert np.all(np.isfinite(without)) and np.all(without >= full * (1 - 1e-12))
+
+
+@pytest.mark.parametrize(
+    "overrides",
+    [
+        {"region": (0.0, 1e6, 0.0, 1e6)},
+        {"region": (0.0, 1e5, 0.0, 1e5)},
+        {"metric": {"time_step": 0.01}},
+    ],
+)
+def test_a_search_that_would_hold_too_many_current_samples_is_refused(overrides):
+    # a 1000 km Q with a 600 s tide once took 62 s a step at 10⁷ m and asked for 270 GiB at 10⁹ m
+    with pytest.raises(FieldValueError, match=r"metric\.time_step: the travel-time search would hold .* MiB"):
+        make_scenario("coastal", **overrides)

@@ -95,7 +95,9 @@ __all__ = [
     "reach_times",
     "reach_partition",
     "saturation_distance",
+    "sample_bytes",
     "SATURATION_DIAMETERS",
+    "SAMPLE_BUDGET_BYTES",
 ]
 
 #: Widening of the land cells' squares in the segment test (cell units): a segment that only touches a land
@@ -1097,6 +1099,16 @@ def _time_step(flow: Any, grid: Grid, speed: float, config: ReachConfig) -> floa
         if isinstance(scale, (int, float)) and not isinstance(scale, bool) and math.isfinite(scale) and scale > 0:
             return float(scale) / 32.0
     return _crossing_time(grid, speed) / 64.0
+
+
+def sample_bytes(flow: Any, grid: Grid, speed: float, config: ReachConfig, duration: float) -> int:
+    """Bytes of one copy's current samples over ``duration`` s after t = 0 plus a crossing of Q at U (the
+    samples a search of an episode of that length holds at least): 0 for a steady current.
+    """
+    if _is_steady(flow, config):
+        return 0
+    count = math.ceil((duration + _crossing_time(grid, speed)) / _time_step(flow, grid, speed, config)) + 1
+    return count * grid.n_cells * 2 * 8
 
 
 def _velocity(flow: Any, state: FloatArray, points: FloatArray, t: FloatArray) -> FloatArray:
