@@ -269,3 +269,47 @@ def test_a_search_that_would_hold_too_many_current_samples_is_refused(overrides)
     # a 1000 km Q with a 600 s tide once took 62 s a step at 10⁷ m and asked for 270 GiB at 10⁹ m
     with pytest.raises(FieldValueError, match=r"metric\.time_step: the travel-time search would hold .* MiB"):
         make_scenario("coastal", **overrides)
+
+
+def _current(family: str, strength: float, x: float, y: float):
+    """A current of ``family`` whose peak stays below U = 1 m/s, shaped by ``strength`` ∈ [0, 1] and a place."""
+    from flowcov_env.currents import DoubleGyre, LambOseenVortex, ShearFlow, TidalStream
+
+    if family == "vortex":  # peak ≈ 0.102·Γ/r_c
+        return LambOseenVortex(centre=(x, y), circulation=strength * 70.0, core_radius=8.0)
+    if family == "gyre":
+        return DoubleGyre(amplitude=0.05 + 0.25 * strength, epsilon=0.25, period=300.0)  # peak ≤ 3A
+    if family == "shear":
+        return ShearFlow(speed=0.05 + 0.85 * strength, centre_y=y, half_width=10.0)
+    if family == "tide":
+        return TidalStream(mean=0.05, amplitude=0.8 * strength, period=400.0, direction=x / 10.0)
+    return Island(flow=TidalStream(mean=0.05, amplitude=0.6 * strength, period=600.0), centre=(x, y), radius=6.0)
+
+
+@settings(max_examples=16, deadline=None)
+@given(
+    family=st.sampled_from(["vortex", "gyre", "shear", "tide", "island"]),
+    strength=st.floats(0.0, 1.0),
+    place=st.tuples(st.floats(15.0, 45.0), st.floats(15.0, 45.0)),
+    raw=st.lists(st.tuples(st.floats(0, 1), st.floats(0, 1)), min_size=2, max_size=6),
+    t=st.floats(0.0, 600.0),
+)
+def test_h_is_monotone_in_any_current_below_u(family, strength, place, raw, t):
+    current = _current(family, strength, *place)
+    assert current.max_speed(2000.0) < 1.0
+    grid = Grid((0.0, 60.0, 0.0, 60.0), 16, 16)
+    land = current.land_mask(grid) if current.has_land else None
+    density = np.where(land, 0.0, 1.0) if land is not None else np.ones(grid.n_cells)
+    positions = np.array(raw, dtype=np.float64) * 60.0
+    if current.has_land:
+        positions = positions[~current.land(positions)]
+    n = positions.shape[0]
+    if n < 2:
+        return
+    fleets = np.repeat(positions[None], n + 1, axis=0)
+    fleets[np.arange(1, n + 1), np.arange(n)] = positions[(np.arange(n) + 1) % n]  # vessel i onto i + 1: removed
+    stats = reach_partition(grid, fleets, np.repeat(density[None], n + 1, axis=0), 1.0, current, None, t, land)
+    full, without = stats.total_cost[0], stats.total_cost[1:]
+    assert math.isfinite(full) and full > 0.0 and np.all(np.isfinite(without))
+    assert np.all(without >= full * (1 - 1e-12))
+    assert stats.unreachable_mass[0] == 0.0  # every water point is reached when the current is below U
