@@ -52,6 +52,9 @@ from baselines.arguments import finite_float, nonnegative_int, positive_int
 
 __all__ = ["SoakRow", "count_nonfinite", "soak_single", "soak_batched", "soak_scenarios", "main"]
 
+#: Least warm-up of a run before its RSS growth counts (:func:`_warmup`).
+WARMUP_STEPS = 3
+
 #: RSS is sampled every this many steps of an env.
 RSS_EVERY = 32
 
@@ -89,6 +92,13 @@ class SoakRow:
         self.failures += 1
         if len(self.messages) < 3:
             self.messages.append(f"{type(error).__name__}: {error}")
+
+
+def _warmup(steps: int) -> int:
+    """The steps after which RSS growth counts: a tenth of the run, and at least ``WARMUP_STEPS`` (the
+    travel-time partition compiles on its first call and builds its edge tables on its second), within the run.
+    """
+    return min(steps, max(WARMUP_STEPS, steps // 10))
 
 
 def count_nonfinite(value: Any) -> int:
@@ -199,7 +209,7 @@ def soak_single(
     current = env.config.current
     rss, started = _Rss(), time.perf_counter()
     deadline = started + seconds
-    warmup = max(1, steps // 10)
+    warmup = _warmup(steps)
     observations, infos = env.reset(seed=seed)
     row.nonfinite += count_nonfinite(observations) + count_nonfinite(infos) + count_nonfinite(env.state())
     while row.env_steps < steps and time.perf_counter() < deadline and row.failures < MAX_FAILURES:
@@ -248,7 +258,7 @@ def soak_batched(
     rss, started = _Rss(), time.perf_counter()
     deadline = started + seconds
     batched_steps = math.ceil(steps / batch)
-    warmup = max(1, batched_steps // 10)
+    warmup = _warmup(batched_steps)
     observations, infos = env.reset(seed=seed)
     row.nonfinite += count_nonfinite(observations) + count_nonfinite(infos) + count_nonfinite(env.state())
     done = 0

@@ -406,8 +406,11 @@ def test_the_soak_script_runs_every_preset_and_mode(capsys) -> None:
     from benchmarks import soak
     from flowcov_env.scenarios import ACTION_MODES, DATA_SCENARIOS, SCENARIOS
 
+    # a few steps a run cannot tell a leak from a first compile (the travel-time kernels compile in these runs on a
+    # cold cache): this test checks what the soak covers and counts; the RSS check is the long soak's
     status = soak.main(
         ["--steps", "480", "--batch", "3", "--grid-cells", "16", "--max-cycles", "4", "--single-share", "0.3"]
+        + ["--rss-growth-mb", "4096"]
     )
     printed = capsys.readouterr().out
     assert status == 0, printed
@@ -432,7 +435,19 @@ def test_the_soak_selects_the_travel_time_presets_and_a_dataset_file(tmp_path, c
 
     path = write_dataset(tmp_path / "coast.nc")
     argv = ["--scenarios", "travel_time", "--modes", "velocity", "--dataset", str(path), "--steps", "40"]
-    assert soak.main([*argv, "--batch", "2", "--grid-cells", "16", "--max-cycles", "3", "--single-share", "0.5"]) == 0
+    quick = [
+        "--batch",
+        "2",
+        "--grid-cells",
+        "16",
+        "--max-cycles",
+        "3",
+        "--single-share",
+        "0.5",
+        "--rss-growth-mb",
+        "4096",
+    ]
+    assert soak.main([*argv, *quick]) == 0  # the RSS check is the long soak's (above)
     rows = [line.split("|") for line in capsys.readouterr().out.splitlines() if line.startswith("| ")][2:-1]
     assert {cells[1].strip() for cells in rows} == {"double_gyre", "vortex", "coastal", "dataset"}
     assert soak.travel_time_scenarios() == ["double_gyre", "vortex", "coastal", "dataset"]
@@ -464,7 +479,18 @@ def test_the_soak_without_the_ocean_extra_leaves_the_dataset_out_or_refuses_it(m
 
     monkeypatch.setitem(sys.modules, "xarray", None)  # a plain install: the example dataset cannot be written
     _refused(soak.main, ["--scenarios", "dataset"], capsys, "--scenarios dataset", "ocean extra", "--dataset")
-    quick = ["--modes", "thrust", "--single-share", "1", "--grid-cells", "16", "--max-cycles", "2"]
+    quick = [
+        "--modes",
+        "thrust",
+        "--single-share",
+        "1",
+        "--grid-cells",
+        "16",
+        "--max-cycles",
+        "2",
+        "--rss-growth-mb",
+        "4096",
+    ]
     for group in ([], ["--scenarios", "all"], ["--scenarios", "travel_time"]):  # a group goes on without it
         status = soak.main([*group, *quick, "--steps", "9"])
         printed = capsys.readouterr().out
