@@ -1,6 +1,6 @@
 """The step pipeline of the environment as pure functions over a leading batch axis.
 
-One decision flows one way (STYLE.md, "One step, flowing one way"):
+One decision flows one way:
 
     actions (B, n, 2), validated once
       → :func:`integrate`      the vessels over one control period (RK4 substeps, current at the vessels)
